@@ -193,6 +193,8 @@ fn exc_sim_prints_the_cycle_json_and_records_what_the_process_set_would() {
             "sim",
             "--scenario",
             "flat-clay",
+            "--mode",
+            "nominal",
             "--config",
             config_path.to_str().unwrap(),
             "--record",
@@ -227,13 +229,27 @@ fn exc_sim_prints_the_cycle_json_and_records_what_the_process_set_would() {
         assert!(json.get(key).is_some(), "missing {key}: {json}");
     }
     assert_eq!(json["scenario"], "flat-clay");
+    assert_eq!(json["mode"], "nominal");
     assert!(json["payload_t"].as_f64().unwrap() > 1.0);
+    // The controller's numbers are filled in closed loop.
+    assert!(json["force_rmse_n"].as_f64().unwrap() > 0.0, "{json}");
+    assert!(json["observer_rmse_n"].as_f64().unwrap() > 0.0, "{json}");
     assert!(json["mass_balance_error"].as_f64().unwrap() < 1e-6);
 
     let read = exc_record::read_log(&std::fs::read(&log).unwrap()).unwrap();
     assert_eq!(read.truncated, None);
-    assert_eq!(read.topic("/can/from_machine").count(), 6501);
-    assert_eq!(read.topic("/sim/ground_truth").count(), 6501);
+    // One sample per step on every 1 kHz channel, from the start to the weighing point.
+    let steps = read.topic("/can/from_machine").count();
+    assert!(steps > 6000, "{steps} steps");
+    for topic in [
+        "/sim/ground_truth",
+        "/machine_state",
+        "/force_estimate",
+        "/joint_command",
+        "/can/to_machine",
+    ] {
+        assert_eq!(read.topic(topic).count(), steps, "{topic}");
+    }
     assert!(read.topic("/lidar/points").count() >= 65);
     if let Some(python) = exc_system_tests::python_read(&log) {
         assert_eq!(

@@ -106,6 +106,7 @@ fn sample(stamp_ns: u64) -> (MachineState, ForceEstimate, SimGroundTruth) {
         joint_angle_rad: angles,
         joint_rate_rad_s: rates,
         contact: wrench,
+        external: wrench,
         ..Default::default()
     };
     (state, force, truth)

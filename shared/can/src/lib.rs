@@ -10,10 +10,12 @@
 //! * [`CounterCheck`] / [`CounterChecks`] apply the rolling-counter rule per message;
 //!   [`ErrorWindow`] decides when errors are "beyond the tolerated window".
 //! * [`excavator`] names the messages and signals of the excavator's bus.
+//! * [`StateDecoder`] turns one step's sensor frames into a
+//!   [`MachineState`](exc_messages::MachineState): counters, checksums, freshness, ranges
+//!   and the IMU-to-joint conversion (the logic of the sensor-driver process).
 //!
 //! Not here: sockets, frame sources and candump replay (no I/O but reading the DBC
-//! file), and what a process does with bad data (the sensor driver and the supervisor
-//! decide that).
+//! file), and what a process does with invalid data (the supervisor decides that).
 //!
 //! ```
 //! use exc_can::{Dbc, CounterCheck, CounterStatus};
@@ -45,6 +47,7 @@ mod dbc;
 mod error;
 pub mod excavator;
 mod signal;
+pub mod state;
 
 pub use counter::{CounterCheck, CounterChecks, CounterStatus, ErrorWindow};
 pub use dbc::{
@@ -52,3 +55,7 @@ pub use dbc::{
 };
 pub use error::{CanError, DbcError};
 pub use signal::{ByteOrder, Signal};
+pub use state::{
+    ErrorWindowConfig, MessageClassConfig, RangeLimits, STATE_SOURCE, StateDecoder,
+    StateDecoderConfig, StateDecoderError,
+};

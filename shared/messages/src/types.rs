@@ -559,6 +559,10 @@ pub struct SimGroundTruth {
     pub tip: TipPose,
     /// Contact wrench of soil and obstacles on the bucket, at the tip.
     pub contact: TipWrench,
+    /// The whole external load on the empty machine's bucket at the tip: contact plus the
+    /// weight and inertia of the carried soil (what the force observer estimates; the
+    /// moment is not computed and is 0).
+    pub external: TipWrench,
     /// Cylinder forces `[boom, arm, bucket]` (head minus rod side).
     pub cylinder_force_n: [f64; 3],
     /// Soil in the bucket.

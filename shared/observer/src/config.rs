@@ -31,6 +31,13 @@ pub struct ObserverConfig {
     /// Damping λ₀ of the least squares at an exactly singular Jacobian (m, (0, 10]); it
     /// fades to zero as |det J| rises to `singular_det_m2`, so the wrench is continuous.
     pub singular_damping_m: f64,
+    /// Bandwidth (Hz, [0, 500]; 0 = off) of a first-order low-pass on the *published*
+    /// estimate. The residual itself stays unfiltered (it feeds the observer's integral),
+    /// but it carries the joint-rate noise straight through: r holds K_O M θ̇, so a gyro's
+    /// white noise σ appears as ≈ K_O M σ (tens of kN at the tip for a 2 mrad/s gyro on a
+    /// boom). A second pole at f divides that white noise by ≈ √(π f T)⁻¹ and adds a lag of
+    /// 1/(2π f).
+    pub output_lowpass_hz: f64,
 }
 
 impl Default for ObserverConfig {
@@ -40,6 +47,7 @@ impl Default for ObserverConfig {
             step_s: 0.001,
             singular_det_m2: 2.0,
             singular_damping_m: 0.5,
+            output_lowpass_hz: 0.0,
         }
     }
 }
@@ -73,6 +81,14 @@ impl ObserverConfig {
             10.0,
             "(0, 10] m",
         )?;
+        if !(self.output_lowpass_hz.is_finite() && (0.0..=500.0).contains(&self.output_lowpass_hz))
+        {
+            return Err(ObserverError::Config {
+                key: "output_lowpass_hz",
+                value: self.output_lowpass_hz,
+                allowed: "[0, 500] Hz (0 = off)",
+            });
+        }
         for (key, &f) in BANDWIDTH_KEYS.iter().zip(&self.bandwidth_hz) {
             range(key, f, 0.0, f64::MAX, "> 0 Hz")?;
             let k_o_t = TAU * f * self.step_s;
@@ -163,7 +179,7 @@ mod tests {
     #[test]
     fn toml_parses_and_unknown_keys_are_refused() {
         let text = "bandwidth_hz = [10.0, 20.0, 40.0]\nstep_s = 0.001\n\
-                    singular_det_m2 = 2.0\nsingular_damping_m = 0.5\n";
+                    singular_det_m2 = 2.0\nsingular_damping_m = 0.5\noutput_lowpass_hz = 0.0\n";
         let ok: ObserverConfig = toml::from_str(text).expect("valid");
         assert_eq!(ok.bandwidth_hz, [10.0, 20.0, 40.0]);
         ok.validate().expect("valid values");

@@ -111,6 +111,10 @@ pub struct MomentumObserver {
     integral: Vector3<f64>,
     /// r_k = τ_ext estimate.
     residual: Vector3<f64>,
+    /// r_k through the output low-pass (what is published).
+    filtered: Vector3<f64>,
+    /// Smoothing factor of the output low-pass (1 = off).
+    output_alpha: f64,
     /// The known torque τ_u − τ_μ + Cᵀθ̇ − g at the last accepted sample.
     known_torque: Vector3<f64>,
     /// The last accepted sample's θ and θ̇ (for re-anchoring on a payload change).
@@ -133,6 +137,12 @@ impl MomentumObserver {
             momentum_0: Vector3::zeros(),
             integral: Vector3::zeros(),
             residual: Vector3::zeros(),
+            filtered: Vector3::zeros(),
+            output_alpha: if config.output_lowpass_hz > 0.0 {
+                1.0 - (-std::f64::consts::TAU * config.output_lowpass_hz * config.step_s).exp()
+            } else {
+                1.0
+            },
             known_torque: Vector3::zeros(),
             last_theta: Vector3::zeros(),
             last_theta_dot: Vector3::zeros(),
@@ -146,6 +156,7 @@ impl MomentumObserver {
         self.momentum_0 = Vector3::zeros();
         self.integral = Vector3::zeros();
         self.residual = Vector3::zeros();
+        self.filtered = Vector3::zeros();
     }
 
     /// The validated configuration.
@@ -153,9 +164,10 @@ impl MomentumObserver {
         &self.config
     }
 
-    /// The current estimate of τ_ext (N·m), zero before the first step after a reset.
+    /// The current estimate of τ_ext (N·m), zero before the first step after a reset
+    /// (after the output low-pass, if configured).
     pub fn tau_ext_nm(&self) -> Vector3<f64> {
-        self.residual
+        self.filtered
     }
 
     /// The payload mass the observer's model carries (kg).
@@ -222,10 +234,11 @@ impl MomentumObserver {
         } else {
             (momentum, Vector3::zeros(), Vector3::zeros())
         };
+        let filtered = self.filtered + (residual - self.filtered) * self.output_alpha;
         let (tip_wrench, det, near_singular) = tip_wrench(
             &self.kinematics,
             &theta,
-            &residual,
+            &filtered,
             self.config.singular_det_m2,
             self.config.singular_damping_m,
         );
@@ -241,11 +254,12 @@ impl MomentumObserver {
         self.momentum_0 = momentum_0;
         self.integral = integral;
         self.residual = residual;
+        self.filtered = filtered;
         self.known_torque = known;
         self.last_theta = theta;
         self.last_theta_dot = theta_dot;
         Ok(ExternalForceEstimate {
-            tau_ext_nm: residual,
+            tau_ext_nm: filtered,
             tip_wrench,
             force_norm_n: tip_wrench[0].hypot(tip_wrench[1]),
             near_singular,

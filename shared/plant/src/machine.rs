@@ -156,11 +156,56 @@ impl HydraulicArm {
         let theta_ddot = dynamics
             .forward_dynamics(&theta, &theta_dot, &(out.actuator_torque_nm + tau_ext))
             .map_err(|e| PlantError::Diverged(format!("arm dynamics: {e}")))?;
-        // Semi-implicit Euler.
+        // Semi-implicit Euler. A joint that would pass its limit meets the cylinder's end
+        // stop (estimate: rigid): it stops there, and the stop's reaction is solved for —
+        // the other joints move under M_FF θ̈_F = (M θ̈)_F with the stopped joints' θ̈ = 0.
+        // (Clamping alone would let the stopped joint's load leak into the others through
+        // M's coupling terms and feed energy into the arm.)
+        let limits = &self.model.kinematics.limits;
+        let mut theta_ddot = theta_ddot;
+        let mut stopped = [false; 3];
+        for _ in 0..3 {
+            let rate = theta_dot + theta_ddot * dt_s;
+            let ahead = theta + rate * dt_s;
+            let mut changed = false;
+            for j in 0..3 {
+                let past = (ahead[j] < limits.min_rad[j] && rate[j] < 0.0)
+                    || (ahead[j] > limits.max_rad[j] && rate[j] > 0.0);
+                if past && !stopped[j] {
+                    stopped[j] = true;
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+            let mass = dynamics.mass_matrix(&theta);
+            let load = mass * theta_ddot;
+            // A stopped joint's rate goes to zero this step: θ̈_j = −θ̇_j / dt, whose
+            // coupling load moves to the right-hand side of the free rows.
+            let mut a = mass;
+            let mut b = load;
+            for j in (0..3).filter(|&j| stopped[j]) {
+                let forced = -theta_dot[j] / dt_s;
+                for i in 0..3 {
+                    b[i] -= mass[(i, j)] * forced;
+                }
+            }
+            for j in (0..3).filter(|&j| stopped[j]) {
+                for i in 0..3 {
+                    a[(i, j)] = 0.0;
+                    a[(j, i)] = 0.0;
+                }
+                a[(j, j)] = 1.0;
+                b[j] = -theta_dot[j] / dt_s;
+            }
+            // A's free block is a principal block of the SPD mass matrix: invertible.
+            if let Some(solved) = a.lu().solve(&b) {
+                theta_ddot = solved;
+            }
+        }
         let mut next_rate = theta_dot + theta_ddot * dt_s;
         let mut next = theta + next_rate * dt_s;
-        // Cylinder end stops at the joint limits (estimate: rigid stop, rate to zero).
-        let limits = &self.model.kinematics.limits;
         for j in 0..3 {
             if next[j] < limits.min_rad[j] || next[j] > limits.max_rad[j] {
                 next[j] = next[j].clamp(limits.min_rad[j], limits.max_rad[j]);
@@ -179,5 +224,34 @@ impl HydraulicArm {
         self.theta = next;
         self.theta_dot = next_rate;
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_end_stop_holds_its_load_without_driving_the_other_joints() {
+        let params = MachineParams::embedded_default().unwrap();
+        // The bucket against its curl stop, boom and arm told to stay where they are.
+        let theta = Vector3::new(0.2, -1.5, -2.2);
+        let mut arm = HydraulicArm::new(&params, ServoParams::default(), theta).unwrap();
+        // 2 MN·m curling the bucket further into its stop (a stuck bucket in the soil).
+        let tau_ext = Vector3::new(0.0, 0.0, -2.0e6);
+        for _ in 0..500 {
+            arm.step(&theta, &Vector3::zeros(), &tau_ext, 1e-3).unwrap();
+        }
+        assert_eq!(arm.theta()[2], -2.2, "the stop holds");
+        // The stop's reaction carries the load: the other joints stay near their
+        // references (clamping alone let this load spin boom and arm at > 1 rad/s).
+        for j in 0..2 {
+            assert!(
+                (arm.theta()[j] - theta[j]).abs() < 0.02 && arm.theta_dot()[j].abs() < 0.05,
+                "joint {j}: θ = {}, θ̇ = {}",
+                arm.theta()[j],
+                arm.theta_dot()[j]
+            );
+        }
     }
 }

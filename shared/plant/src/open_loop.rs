@@ -151,6 +151,75 @@ impl Replay {
     }
 }
 
+/// Measures a cycle's metrics (DESIGN §9) on the plant's truth, step by step: the
+/// payload when the tip is first [`WEIGH_HEIGHT_M`] above the ground after digging,
+/// overloads, peak force, depth and the mass balance. Shared by every way of driving a
+/// cycle, so that open-loop and closed-loop numbers mean the same.
+#[derive(Debug, Clone)]
+pub struct CycleMeter {
+    original: crate::terrain::Terrain,
+    datum_m: f64,
+    volume_before_m3: f64,
+    report: CycleReport,
+    engaged: bool,
+    weighed: Option<(f64, f64)>,
+}
+
+impl CycleMeter {
+    /// Starts measuring on the simulator's current terrain.
+    pub fn new(sim: &Simulator) -> Self {
+        let original = sim.plant().terrain().clone();
+        let datum_m = original.x_min_m().min(0.0) - 100.0;
+        let volume_before_m3 = original.volume_m3(datum_m);
+        Self {
+            original,
+            datum_m,
+            volume_before_m3,
+            report: CycleReport::default(),
+            engaged: false,
+            weighed: None,
+        }
+    }
+
+    /// Takes the step just made; returns true once the payload has been weighed.
+    pub fn after_step(&mut self, sim: &Simulator) -> bool {
+        let truth = sim.plant().truth();
+        let report = &mut self.report;
+        report.peak_force_n = report.peak_force_n.max(truth.contact_force_n.norm());
+        let depth = self.original.height_at_m(truth.tip.x) - truth.tip.y;
+        report.max_depth_m = report.max_depth_m.max(depth);
+        self.engaged |= truth.cut_depth_m > 0.0;
+        let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
+        if self.engaged && self.weighed.is_none() && height >= WEIGH_HEIGHT_M {
+            self.weighed = Some((truth.bucket_soil_kg, truth.time_s));
+        }
+        self.weighed.is_some()
+    }
+
+    /// The cycle's report (payload at the weighing point, or what is in the bucket at
+    /// the end if the tip never rose that far).
+    pub fn finish(&self, sim: &Simulator, rated_load_kg: f64) -> CycleReport {
+        let plant = sim.plant();
+        let mut report = self.report;
+        let (payload_kg, cycle_s) = self
+            .weighed
+            .unwrap_or((plant.ledger().in_bucket_kg, plant.truth().time_s));
+        report.payload_t = payload_kg / 1000.0;
+        report.fill_ratio = payload_kg / rated_load_kg;
+        report.cycle_s = cycle_s;
+        report.lift_events = plant.lift.episodes;
+        report.drag_events = plant.drag.episodes;
+        report.stall_events = plant.stall.episodes;
+        report.overload_events = report.lift_events + report.drag_events + report.stall_events;
+        let ledger = plant.ledger();
+        let moved_kg = (self.volume_before_m3 - plant.terrain().volume_m3(self.datum_m))
+            * sim.soil_density_kg_per_m3();
+        report.mass_balance_error =
+            (moved_kg - ledger.in_bucket_kg).abs() / ledger.removed_kg.max(1.0);
+        report
+    }
+}
+
 /// Runs one open-loop cycle the way the process set would see it: the taught path is
 /// replayed as actuator CAN frames into the [`Simulator`], which answers with sensor frames
 /// (and LiDAR scans when `with_lidar`); `observe` sees every step's output.
@@ -168,14 +237,8 @@ pub fn run_open_loop(
     let rated_load_kg = config.machine.bucket.rated_load_kg;
     let mut sim = Simulator::new(config)?;
     sim.set_lidar(with_lidar);
-    let original = sim.plant().terrain().clone();
-    let datum = original.x_min_m().min(0.0) - 100.0;
-    let volume_before = original.volume_m3(datum);
+    let mut meter = CycleMeter::new(&sim);
     observe(sim.output());
-
-    let mut report = CycleReport::default();
-    let mut engaged = false;
-    let mut weighed = None;
     for k in 0..replay.steps() {
         let (angle_ref, _) = replay.target(k);
         let frame = command_frame(&dbc, &angle_ref, k)?;
@@ -186,31 +249,9 @@ pub fn run_open_loop(
             .map_err(|e| PlantError::Config(format!("command batch: {e}")))?;
         sim.apply_commands(&batch);
         observe(sim.step()?);
-        let truth = *sim.plant().truth();
-        report.peak_force_n = report.peak_force_n.max(truth.contact_force_n.norm());
-        let depth = original.height_at_m(truth.tip.x) - truth.tip.y;
-        report.max_depth_m = report.max_depth_m.max(depth);
-        engaged |= truth.cut_depth_m > 0.0;
-        let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
-        if engaged && weighed.is_none() && height >= WEIGH_HEIGHT_M {
-            weighed = Some((truth.bucket_soil_kg, truth.time_s));
-        }
+        meter.after_step(&sim);
     }
-    let plant = sim.plant();
-    let (payload_kg, cycle_s) =
-        weighed.unwrap_or((plant.ledger().in_bucket_kg, plant.truth().time_s));
-    report.payload_t = payload_kg / 1000.0;
-    report.fill_ratio = payload_kg / rated_load_kg;
-    report.cycle_s = cycle_s;
-    report.lift_events = plant.lift.episodes;
-    report.drag_events = plant.drag.episodes;
-    report.stall_events = plant.stall.episodes;
-    report.overload_events = report.lift_events + report.drag_events + report.stall_events;
-    let ledger = plant.ledger();
-    let density = sim.soil_density_kg_per_m3();
-    let moved_kg = (volume_before - plant.terrain().volume_m3(datum)) * density;
-    report.mass_balance_error = (moved_kg - ledger.in_bucket_kg).abs() / ledger.removed_kg.max(1.0);
-    Ok(report)
+    Ok(meter.finish(&sim, rated_load_kg))
 }
 
 /// The actuator command frame for joint angle references (enable = follow).
@@ -219,11 +260,21 @@ pub fn command_frame(
     angle_ref: &Vector3<f64>,
     counter: usize,
 ) -> Result<CanFrame, PlantError> {
+    actuator_frame(dbc, angle_ref, excavator::ENABLE_FOLLOW, counter)
+}
+
+/// The actuator command frame with an explicit `Enable` value (follow or a stop).
+pub fn actuator_frame(
+    dbc: &Dbc,
+    angle_ref: &Vector3<f64>,
+    enable: f64,
+    counter: usize,
+) -> Result<CanFrame, PlantError> {
     let values = [
         (signal::BOOM_ANGLE_REF, angle_ref[0]),
         (signal::ARM_ANGLE_REF, angle_ref[1]),
         (signal::BUCKET_ANGLE_REF, angle_ref[2]),
-        (signal::ENABLE, excavator::ENABLE_FOLLOW),
+        (signal::ENABLE, enable),
     ];
     dbc.encode(excavator::ACTUATOR_COMMAND, &values, (counter % 16) as u8)
         .map_err(|e| PlantError::Config(format!("actuator command: {e}")))

@@ -289,6 +289,11 @@ impl Simulator {
                 force_z_n: truth.contact_force_n.y,
                 moment_nm: 0.0,
             },
+            external: TipWrench {
+                force_x_n: truth.external_force_n.x,
+                force_z_n: truth.external_force_n.y,
+                moment_nm: 0.0,
+            },
             cylinder_force_n: arm.cylinder_force_n.into(),
             bucket_soil_kg: truth.bucket_soil_kg,
             spilled_soil_kg: truth.spilled_soil_kg,

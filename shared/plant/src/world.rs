@@ -4,7 +4,7 @@
 //! watched for lift, drag and cylinder stall (DESIGN §8). One [`Plant::step`] is one
 //! millisecond of machine time; everything it does is in SI units in the machine frame.
 
-use exc_model::MachineParams;
+use exc_model::{ArmDynamics, MachineParams};
 use nalgebra::{Point2, Vector2, Vector3};
 
 use crate::PlantError;
@@ -33,6 +33,10 @@ pub const BEARING_LENGTH_M: f64 = 0.3;
 pub const FRAME_MIN_SPEED_M_S: f64 = 0.01;
 /// Ground friction coefficient of the tracks (DESIGN §8: drag beyond 0.55 × normal force).
 pub const TRACK_FRICTION: f64 = 0.55;
+/// Bandwidth of the joint acceleration used for the carried soil's inertia in
+/// [`PlantTruth::external_force_n`] (estimate: above the arm's motion, below the servo's
+/// step-to-step chatter).
+pub const CARRIED_ACCELERATION_HZ: f64 = 50.0;
 /// An overload condition must last this long to count as an episode (debounce; estimate).
 pub const EVENT_MIN_S: f64 = 0.02;
 
@@ -73,6 +77,12 @@ pub struct PlantTruth {
     pub tip: Vector3<f64>,
     /// Contact force of soil and obstacles on the bucket, at the tip (x, z).
     pub contact_force_n: Vector2<f64>,
+    /// Everything outside the empty machine that loads the bucket, as a tip force (x, z):
+    /// the contact force plus the weight and inertia of the soil the bucket carries (the
+    /// inertia at the joint acceleration low-passed at [`CARRIED_ACCELERATION_HZ`]). This is what an observer built on the empty
+    /// machine's model sees (τ_ext of its model mapped through J⁻ᵀ) and what the
+    /// observer's estimate is judged against.
+    pub external_force_n: Vector2<f64>,
     /// The hydraulics this step.
     pub arm: ArmStep,
     /// Soil in the bucket.
@@ -102,6 +112,10 @@ pub struct SoilLedger {
 #[derive(Debug, Clone)]
 pub struct Plant {
     arm: HydraulicArm,
+    /// The machine's dynamics with an empty bucket, for [`PlantTruth::external_force_n`].
+    empty: ArmDynamics,
+    /// Joint acceleration low-passed at [`CARRIED_ACCELERATION_HZ`].
+    theta_ddot_smooth: Vector3<f64>,
     terrain: Terrain,
     soil: SoilPreset,
     contact: ContactParameters,
@@ -145,8 +159,11 @@ impl Plant {
             * soil.loose_density_kg_per_m3();
         // The rear tipping line, mirrored about the base COM (estimate: tracks centred on it).
         let rear_pivot_x_m = 2.0 * params.base.com_x_m - params.base.front_idler_x_m;
+        let empty = arm.model.dynamics;
         Ok(Self {
             arm,
+            empty,
+            theta_ddot_smooth: Vector3::zeros(),
             terrain,
             soil: soil.clone(),
             contact,
@@ -267,11 +284,29 @@ impl Plant {
             // Geometry outside the FEE's validity (D ≤ 0) gives no wedge force; the
             // penetration and obstacle terms still act.
             if let Ok(force) = digging_resistance(&self.soil, &cut) {
+                // The FEE's factors grow without bound as the rake nears π − δ − φ (the
+                // blade pushed nearly face-on or backwards: no wedge forms). Such a push is
+                // a footing pressed into the soil, so its resistance is capped at the
+                // Terzaghi/Vesić bearing capacity of the blade's face (depth × width). At
+                // normal rakes the FEE force is far below it (0.3 m in clay: 91 kN ≪ 290 kN).
+                let factors = bearing_capacity_factors(self.soil.internal_friction_rad());
+                let gamma = self.soil.unit_weight_n_per_m3();
+                let q_ult = self.soil.cohesion_pa * factors.n_c
+                    + cut.surcharge_pa * factors.n_q
+                    + 0.5 * gamma * depth * factors.n_gamma;
+                let cap_n = q_ult * depth * self.bucket_width_m;
+                let magnitude = force.tangential_n.hypot(force.normal_n);
+                let scale = if magnitude > cap_n {
+                    cap_n / magnitude
+                } else {
+                    1.0
+                };
                 // A bucket is not a thin blade: its heel bears on the floor of the cut, so
                 // the normal component may push the bucket out of the soil but does not pull
                 // it in (a thin tine's "suction", which the heel carries).
-                soil = -force.tangential_n * frame.travel()
-                    - force.normal_n.min(0.0) * frame.away_from_soil();
+                soil = (-force.tangential_n * frame.travel()
+                    - force.normal_n.min(0.0) * frame.away_from_soil())
+                    * scale;
             }
             // Pushed back-first into the soil (not edge- or mouth-first), the bucket's back
             // shell bears on it: Terzaghi's q = c N_c + γ d N_q + ½ γ B N_γ (Vesić's
@@ -341,7 +376,27 @@ impl Plant {
         }
         let force = obstacle + soil * soil_share;
         let tau_ext = torque_of(force);
+        // The carried soil's share, seen from the empty machine's model:
+        // (M − M₀) θ̈ + (C − C₀) θ̇ + (g − g₀) with the payload this step started with. θ̈ is
+        // low-passed at CARRIED_ACCELERATION_HZ: the servo's millisecond chatter is no load
+        // any sensor could resolve, the bucket's swings and reversals are.
+        let loaded = self.arm.model.dynamics;
         let arm_step = self.arm.step(angle_ref, rate_ref, &tau_ext, dt_s)?;
+        let alpha = 1.0 - (-std::f64::consts::TAU * CARRIED_ACCELERATION_HZ * dt_s).exp();
+        let theta_ddot = (self.arm.theta_dot() - theta_dot) / dt_s;
+        self.theta_ddot_smooth += (theta_ddot - self.theta_ddot_smooth) * alpha;
+        let carried = (loaded.mass_matrix(&theta) - self.empty.mass_matrix(&theta))
+            * self.theta_ddot_smooth
+            + (loaded.coriolis_matrix(&theta, &theta_dot)
+                - self.empty.coriolis_matrix(&theta, &theta_dot))
+                * theta_dot
+            + loaded.gravity_torque(&theta)
+            - self.empty.gravity_torque(&theta);
+        let external = jacobian
+            .transpose()
+            .lu()
+            .solve(&(tau_ext - carried))
+            .map_or(force, |w| Vector2::new(w[0], w[1]));
 
         // The cutting edge's path since the last step takes the soil above it.
         let new_pose = self.arm.model.kinematics.forward(&self.arm.theta());
@@ -393,6 +448,7 @@ impl Plant {
             theta_dot: self.arm.theta_dot(),
             tip: Vector3::new(new_pose.x_m, new_pose.z_m, new_pose.phi_rad),
             contact_force_n: force,
+            external_force_n: external,
             arm: arm_step,
             bucket_soil_kg: self.ledger.in_bucket_kg,
             spilled_soil_kg: self.ledger.returned_kg,

@@ -7,11 +7,8 @@ use std::time::Instant;
 use anyhow::Context;
 use serde_json::json;
 
+use exc_headless::{CycleResult, CycleSetup, Mode as CycleMode, StepView, run_cycle};
 use exc_messages::{Sample, channels};
-use exc_plant::open_loop::{CycleReport, run_open_loop};
-use exc_plant::scenario::Scenario;
-use exc_plant::simulator::{SimConfig, SimOutput};
-use exc_plant::trajectory::Trajectory;
 use exc_record::McapLog;
 
 use crate::InputError;
@@ -19,12 +16,23 @@ use crate::InputError;
 /// How the cycle is driven.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {
-    /// Replay the scenario's taught tip path through IK and the machine's servo.
+    /// Replay the scenario's taught tip path through IK and the machine's servo (the
+    /// controller runs alongside and reports its estimate, but does not command).
     OpenLoop,
-    /// The planner's DMP without force feedback (arrives with the Control issue).
+    /// The controller follows the nominal DMP plan without force feedback.
     Nominal,
-    /// The planner's DMP bent by the force pattern (arrives with the Control issue).
+    /// The controller bends the plan by the expert force pattern.
     Modulated,
+}
+
+impl From<Mode> for CycleMode {
+    fn from(mode: Mode) -> Self {
+        match mode {
+            Mode::OpenLoop => CycleMode::OpenLoop,
+            Mode::Nominal => CycleMode::Nominal,
+            Mode::Modulated => CycleMode::Modulated,
+        }
+    }
 }
 
 /// One digging cycle headless, in one process.
@@ -34,7 +42,7 @@ pub struct Args {
     #[arg(long)]
     scenario: String,
     /// How the cycle is driven.
-    #[arg(long, value_enum, default_value_t = Mode::OpenLoop)]
+    #[arg(long, value_enum, default_value_t = Mode::Modulated)]
     mode: Mode,
     /// Seed of sensor noise and terrain roughness (overrides the scenario's).
     #[arg(long)]
@@ -45,8 +53,8 @@ pub struct Args {
     /// Write the cycle's channels to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
-    /// Write the cycle's true tip-force profile (ground contact to 0.5 m above ground,
-    /// normalised to 6.5 s) as a force-pattern file, e.g. `config/expert/pattern.toml`.
+    /// Write the cycle's estimated tip-force profile (ground contact to 0.5 m above
+    /// ground, normalised to 6.5 s) as a force-pattern file, e.g. `config/expert/pattern.toml`.
     #[arg(long, value_name = "FILE")]
     pattern_out: Option<PathBuf>,
     /// Print JSON on stdout.
@@ -61,14 +69,14 @@ fn input(error: impl std::fmt::Display) -> anyhow::Error {
     InputError(error.to_string()).into()
 }
 
+/// One sample of the force profile for `--pattern-out`.
+struct ProfileSample {
+    t_s: f64,
+    estimate_n: f64,
+    height_m: f64,
+}
+
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
-    if args.mode != Mode::OpenLoop {
-        return Err(input(format!(
-            "--mode {:?} needs the controller (observer, DMP, modulator), which is not built \
-             yet; use --mode open-loop",
-            args.mode
-        )));
-    }
     let config = &args.config;
     if !config.is_dir() {
         return Err(input(format!(
@@ -80,39 +88,40 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(seed) = args.seed {
         sets.push(format!("seed={seed}"));
     }
-    let sim_config = SimConfig::load(config, &args.scenario, &sets).map_err(input)?;
-    let scenario = sim_config.scenario.clone();
-    let trajectory_path = if scenario.trajectory.file.contains('/') {
-        PathBuf::from(&scenario.trajectory.file)
-    } else {
-        config.join("trajectories").join(&scenario.trajectory.file)
-    };
-    let trajectory = Trajectory::load(&trajectory_path).map_err(input)?;
+    let setup = CycleSetup::load(config, &args.scenario, &sets).map_err(input)?;
+    let scenario = setup.sim.scenario.clone();
+    let mode: CycleMode = args.mode.into();
 
     let mut log = match &args.record {
         Some(path) => Some(McapLog::create(
             path,
             &[
                 ("scenario", scenario.name.as_str()),
-                ("mode", "open-loop"),
+                ("mode", mode.name()),
                 ("clock", "headless"),
+                ("pattern", &setup.pattern_path.display().to_string()),
             ],
         )?),
         None => None,
     };
     let mut log_error = None;
     let started = Instant::now();
-    let mut profile: Vec<(f64, f64, f64)> = Vec::new();
-    let report = run_open_loop(&sim_config, &trajectory, log.is_some(), |out| {
-        let t = &out.truth;
-        profile.push((
-            t.header.stamp_ns as f64 * 1e-9,
-            t.contact.force_norm_n(),
-            t.tip.z_m,
-        ));
+    let ground = original_ground(&setup);
+    let mut profile: Vec<ProfileSample> = Vec::new();
+    let result = run_cycle(&setup, mode, log.is_some(), |view| {
+        let t = &view.sim.truth;
+        profile.push(ProfileSample {
+            t_s: t.header.stamp_ns as f64 * 1e-9,
+            estimate_n: if view.control.estimate.valid {
+                view.control.estimate.force_norm_n
+            } else {
+                0.0
+            },
+            height_m: t.tip.z_m - ground(t.tip.x_m),
+        });
         if let Some(log) = log.as_mut()
             && log_error.is_none()
-            && let Err(e) = record_step(log, out)
+            && let Err(e) = record_step(log, view)
         {
             log_error = Some(e);
         }
@@ -127,7 +136,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("finishing {}", path.display()))?;
     }
     if let Some(path) = &args.pattern_out {
-        let text = pattern_file(&scenario, &profile, &sim_config)?;
+        let text = pattern_file(&setup, mode, &profile)?;
         std::fs::write(path, text)
             .map_err(|e| input(format!("cannot write {}: {e}", path.display())))?;
         eprintln!(
@@ -135,73 +144,90 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             path.display()
         );
     }
-    print_report(&args, &scenario, &report, wall_ms);
+    print_report(&args, &scenario, mode, &result, wall_ms);
     Ok(ExitCode::SUCCESS)
 }
 
-/// One step as the process set's recorder would log it: the sim's CAN frames, its point
-/// clouds and its ground truth, stamped with machine time.
+/// Height of the scenario's original ground at x (flat, then the slope).
+fn original_ground(setup: &CycleSetup) -> impl Fn(f64) -> f64 + use<> {
+    let t = setup.sim.scenario.terrain.clone();
+    move |x| t.ground_z_m + (x - t.slope_start_x_m).max(0.0) * t.slope_deg.to_radians().tan()
+}
+
+/// One step as the process set's recorder would log it: the sim's CAN frames and ground
+/// truth, the decoded state, the controller's command and estimate, the actuator frames
+/// and the supervisor's status, stamped with machine time.
 fn record_step(
     log: &mut McapLog<std::io::BufWriter<std::fs::File>>,
-    out: &SimOutput,
+    view: &StepView<'_>,
 ) -> Result<(), exc_record::LogError> {
-    log.write_message(&channels::CAN_FROM_MACHINE, &out.frames)?;
-    log.write_message(&channels::SIM_GROUND_TRUTH, &out.truth)?;
-    if let Some((header, points)) = &out.cloud {
+    log.write_message(&channels::CAN_FROM_MACHINE, &view.sim.frames)?;
+    log.write_message(&channels::SIM_GROUND_TRUTH, &view.sim.truth)?;
+    log.write_message(&channels::MACHINE_STATE, view.state)?;
+    log.write_message(&channels::FORCE_ESTIMATE, &view.control.estimate)?;
+    log.write_message(&channels::JOINT_COMMAND, &view.control.command)?;
+    log.write_message(&channels::CAN_TO_MACHINE, view.commands)?;
+    if view.sim.truth.step.is_multiple_of(10) {
+        log.write_message(&channels::SUPERVISOR_STATUS, view.supervisor)?;
+    }
+    if let Some((header, points)) = &view.sim.cloud {
         let info = channels::find(channels::POINT_CLOUD_NAME).unwrap_or(&channels::ALL[0]);
         log.write(info, Sample::Cloud(header, points))?;
     }
     Ok(())
 }
 
-/// The cycle's force profile as a pattern file: from the first ground contact to the tip
-/// 0.5 m above the ground after digging (thesis §3.3), time normalised to 6.5 s, sampled
-/// every 50 ms.
+/// The cycle's estimated force profile as a pattern file: from ground contact (the
+/// controller's contact threshold) to the tip 0.5 m above the ground after digging
+/// (thesis §3.3), time normalised to 6.5 s, sampled every 50 ms (window means).
 fn pattern_file(
-    scenario: &Scenario,
-    profile: &[(f64, f64, f64)],
-    config: &SimConfig,
+    setup: &CycleSetup,
+    mode: CycleMode,
+    profile: &[ProfileSample],
 ) -> anyhow::Result<String> {
-    let ground = |_: f64| config.scenario.terrain.ground_z_m;
+    let contact = setup.control.modulation.contact_force_n;
     let start = profile
         .iter()
-        .position(|p| p.1 > 0.0)
+        .position(|p| p.estimate_n > contact)
         .ok_or_else(|| input("the cycle never touched the ground: no force pattern to write"))?;
     let end = profile[start..]
         .iter()
-        .position(|p| p.2 >= ground(p.0) + 0.5)
+        .position(|p| p.height_m >= 0.5)
         .map_or(profile.len() - 1, |i| start + i);
-    let (t0, t1) = (profile[start].0, profile[end].0);
+    let (t0, t1) = (profile[start].t_s, profile[end].t_s);
     if t1 - t0 < 1.0 {
         return Err(input(
             "the digging phase is shorter than 1 s: no force pattern to write",
         ));
     }
+    let scenario = &setup.sim.scenario;
     let mut text = format!(
-        "# Expert force pattern (DESIGN §6). NOT expert data: the true tip-force profile of\n\
-         # one taught open-loop cycle in the reference medium, written by\n\
-         # `exc sim --scenario {} --pattern-out ...`; `exc dataset` replaces it with the mean\n\
-         # and spread of expert operators' cycles. Time from ground contact, normalised to 6.5 s.\n\
-         description = \"taught cycle, {}, open loop, seed {}\"\n\
-         source = \"exc sim open-loop, scenario {}\"\n",
-        scenario.name, scenario.name, scenario.seed, scenario.name
+        "# Expert force pattern (DESIGN §6). NOT expert data: the estimated tip force (momentum\n\
+         # observer on the sensor frames, as the controller sees it) of one taught cycle in the\n\
+         # reference medium, written by `exc sim --scenario {} --mode {} --pattern-out ...`;\n\
+         # `exc dataset` replaces it with the mean and spread of expert operators' cycles.\n\
+         # Time from ground contact, normalised to 6.5 s.\n\
+         description = \"taught cycle, {}, {}, seed {}\"\n\
+         source = \"exc sim {}, scenario {}\"\n",
+        scenario.name,
+        mode.name(),
+        scenario.name,
+        mode.name(),
+        scenario.seed,
+        mode.name(),
+        scenario.name
     );
     let samples = 130;
+    let half_window = 0.5 * (t1 - t0) / samples as f64;
     for k in 0..=samples {
         let t_norm = 6.5 * k as f64 / samples as f64;
         let t = t0 + (t1 - t0) * k as f64 / samples as f64;
-        let i = profile.partition_point(|p| p.0 < t).min(profile.len() - 1);
-        // Mean force over the 50 ms window around the sample.
         let window: Vec<f64> = profile
             .iter()
-            .filter(|p| (p.0 - t).abs() <= 0.5 * (t1 - t0) / samples as f64)
-            .map(|p| p.1)
+            .filter(|p| (p.t_s - t).abs() <= half_window)
+            .map(|p| p.estimate_n)
             .collect();
-        let mean = if window.is_empty() {
-            profile[i].1
-        } else {
-            window.iter().sum::<f64>() / window.len() as f64
-        };
+        let mean = window.iter().sum::<f64>() / window.len().max(1) as f64;
         text.push_str(&format!(
             "\n[[sample]]\nt_s = {t_norm:.3}\nmean_n = {mean:.1}\nsd_n = 0.0\n"
         ));
@@ -209,10 +235,17 @@ fn pattern_file(
     Ok(text)
 }
 
-fn print_report(args: &Args, scenario: &Scenario, r: &CycleReport, wall_ms: f64) {
+fn print_report(
+    args: &Args,
+    scenario: &exc_plant::scenario::Scenario,
+    mode: CycleMode,
+    result: &CycleResult,
+    wall_ms: f64,
+) {
+    let r = &result.report;
     let value = json!({
         "scenario": scenario.name,
-        "mode": "open-loop",
+        "mode": mode.name(),
         "seed": scenario.seed,
         "payload_t": r.payload_t,
         "fill_ratio": r.fill_ratio,
@@ -222,21 +255,27 @@ fn print_report(args: &Args, scenario: &Scenario, r: &CycleReport, wall_ms: f64)
         "lift_events": r.lift_events,
         "drag_events": r.drag_events,
         "stall_events": r.stall_events,
-        "halted": false,
-        "halt_reason": null,
-        "force_rmse_n": null,
-        "observer_rmse_n": null,
+        "halted": result.halted,
+        "halt_reason": result.halt_reason,
+        "force_rmse_n": result.force_rmse_n,
+        "observer_rmse_n": result.observer_rmse_n,
         "max_depth_m": r.max_depth_m,
         "mass_balance_error": r.mass_balance_error,
+        "peak_estimate_n": result.peak_estimate_n,
+        "peak_external_force_n": result.peak_external_force_n,
+        "hold_steps": result.hold_steps,
+        "joint_limited_steps": result.joint_limited_steps,
         "wall_ms": wall_ms,
     });
     if args.json {
         println!("{value}");
     } else {
         println!(
-            "{} open-loop: payload {:.2} t ({:.0} % of rated), cycle {:.2} s, peak force {:.0} kN, \
-             max depth {:.2} m, overloads {} (lift {}, drag {}, stall {}), mass balance {:.1e}, {:.0} ms",
+            "{} {}: payload {:.2} t ({:.0} % of rated), cycle {:.2} s, peak force {:.0} kN, \
+             max depth {:.2} m, overloads {} (lift {}, drag {}, stall {}), {}, \
+             force vs pattern {} kN rms, observer {:.1} kN rms, {:.0} ms",
             scenario.name,
+            mode.name(),
             r.payload_t,
             r.fill_ratio * 100.0,
             r.cycle_s,
@@ -246,7 +285,14 @@ fn print_report(args: &Args, scenario: &Scenario, r: &CycleReport, wall_ms: f64)
             r.lift_events,
             r.drag_events,
             r.stall_events,
-            r.mass_balance_error,
+            match result.halt_reason {
+                Some(reason) => format!("halt: {reason}"),
+                None => "no halt".to_owned(),
+            },
+            result
+                .force_rmse_n
+                .map_or("-".to_owned(), |f| format!("{:.1}", f / 1e3)),
+            result.observer_rmse_n / 1e3,
             wall_ms
         );
     }

@@ -2,6 +2,7 @@
 
 mod ipc;
 mod sim;
+mod step;
 
 use std::process::ExitCode;
 
@@ -13,6 +14,8 @@ pub enum Part {
     Ipc,
     /// Wall time of one headless 6.5 s digging cycle, with the arm alone as baseline.
     Sim,
+    /// The controller's 1 kHz step on a real cycle's states, the observer alone as baseline.
+    Step,
 }
 
 /// Measure latency and throughput.
@@ -52,7 +55,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     let parts = match args.part {
         Some(part) => vec![part],
-        None => vec![Part::Ipc, Part::Sim],
+        None => vec![Part::Ipc, Part::Step, Part::Sim],
     };
     let mut report = serde_json::Map::new();
     for part in parts {
@@ -63,6 +66,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                     ipc::print_table(&ipc);
                 }
                 report.insert("ipc".into(), serde_json::to_value(&ipc)?);
+            }
+            Part::Step => {
+                let step = step::run(args.seconds)?;
+                if !args.json {
+                    step::print(&step);
+                }
+                report.insert("step".into(), serde_json::to_value(&step)?);
             }
             Part::Sim => {
                 let sim = sim::run(args.seconds)?;

@@ -1,0 +1,179 @@
+//! `config/control.toml`: the observer's gains, the modulation settings and the state
+//! checks, validated with the key at fault named.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use exc_observer::ObserverConfig;
+use serde::Deserialize;
+
+use crate::ControlError;
+
+/// The contents of `config/control.toml`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// The momentum observer (`exc-observer`).
+    pub observer: ObserverConfig,
+    /// The force-pattern modulator.
+    pub modulation: ModulationConfig,
+    /// Checks of every machine-state sample before it reaches the observer.
+    pub state: StateChecks,
+}
+
+/// Force-pattern modulation settings (DESIGN §6).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModulationConfig {
+    /// The expert force pattern, relative to the configuration directory.
+    pub pattern: PathBuf,
+    /// f_margin of eq. 3.1 (N): the force error at which the feedback saturates.
+    pub f_margin_n: f64,
+    /// Estimated tip force (N) that marks ground contact: the pattern's time starts there.
+    pub contact_force_n: f64,
+    /// The pattern's scale per soil preset (the thesis's hand-set medium factor).
+    pub pattern_scale: BTreeMap<String, f64>,
+}
+
+/// What a machine-state sample must satisfy to be used.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateChecks {
+    /// How far (rad) a measured joint angle may lie outside the machine's joint limits
+    /// (sensor noise and bias) before the sample is refused.
+    pub joint_limit_margin_rad: f64,
+    /// Largest plausible joint rate (rad/s); faster is a sensor fault.
+    pub max_joint_rate_rad_s: f64,
+    /// Largest plausible cylinder pressure (Pa).
+    pub max_pressure_pa: f64,
+}
+
+impl ControlConfig {
+    /// Parses and validates TOML text; `origin` names the file in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ControlError> {
+        let config: ControlConfig = toml::from_str(text).map_err(|e| ControlError::Config {
+            origin: origin.to_owned(),
+            reason: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        config.validate().map_err(|reason| ControlError::Config {
+            origin: origin.to_owned(),
+            reason,
+        })?;
+        Ok(config)
+    }
+
+    /// Reads `path` (normally `config/control.toml`).
+    pub fn load(path: &Path) -> Result<Self, ControlError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ControlError::Config {
+            origin: origin.clone(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// The medium factor for a soil preset; an unknown preset is an error naming it.
+    pub fn pattern_scale(&self, preset: &str) -> Result<f64, ControlError> {
+        self.modulation
+            .pattern_scale
+            .get(preset)
+            .copied()
+            .ok_or_else(|| ControlError::Config {
+                origin: "control.toml".into(),
+                reason: format!(
+                    "`modulation.pattern_scale.{preset}` is missing: known presets are {}",
+                    self.modulation
+                        .pattern_scale
+                        .keys()
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            })
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        self.observer
+            .validate()
+            .map_err(|e| format!("observer: {e}"))?;
+        let m = &self.modulation;
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("`{key}` = {v} must be finite and > 0"))
+            }
+        };
+        positive("modulation.f_margin_n", m.f_margin_n)?;
+        positive("modulation.contact_force_n", m.contact_force_n)?;
+        for (preset, scale) in &m.pattern_scale {
+            if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
+                return Err(format!(
+                    "`modulation.pattern_scale.{preset}` = {scale} must be in (0, 10]"
+                ));
+            }
+        }
+        let s = &self.state;
+        if !(s.joint_limit_margin_rad.is_finite()
+            && (0.0..=0.5).contains(&s.joint_limit_margin_rad))
+        {
+            return Err(format!(
+                "`state.joint_limit_margin_rad` = {} must be in [0, 0.5]",
+                s.joint_limit_margin_rad
+            ));
+        }
+        positive("state.max_joint_rate_rad_s", s.max_joint_rate_rad_s)?;
+        positive("state.max_pressure_pa", s.max_pressure_pa)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHIPPED: &str = include_str!("../../../config/control.toml");
+
+    #[test]
+    fn shipped_config_loads() {
+        let c = ControlConfig::from_toml_str(SHIPPED, "config/control.toml").unwrap();
+        assert_eq!(c.pattern_scale("clay").unwrap(), 1.0);
+        assert!(c.pattern_scale("gravel").is_ok());
+        let e = c.pattern_scale("peat").unwrap_err().to_string();
+        assert!(e.contains("pattern_scale.peat"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        for (from, to, key) in [
+            ("f_margin_n = 5000.0", "f_margin_n = -1.0", "f_margin_n"),
+            (
+                "contact_force_n =",
+                "contact_force_n = nan #",
+                "contact_force_n",
+            ),
+            ("clay = 1.0", "clay = 0.0", "pattern_scale.clay"),
+            (
+                "bandwidth_hz = [20.0, 20.0, 20.0]",
+                "bandwidth_hz = [20.0, 400.0, 20.0]",
+                "bandwidth_hz[1]",
+            ),
+            (
+                "max_pressure_pa =",
+                "max_pressure_pa = 0.0 #",
+                "max_pressure_pa",
+            ),
+        ] {
+            assert!(SHIPPED.contains(from), "{from}");
+            let text = SHIPPED.replacen(from, to, 1);
+            let e = ControlConfig::from_toml_str(&text, "control.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{key}: {e}");
+        }
+        let e = ControlConfig::from_toml_str(&format!("{SHIPPED}\nbogus = 1\n"), "control.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bogus"), "{e}");
+    }
+}

@@ -1,0 +1,571 @@
+//! The controller component: one [`Controller::step`] per machine-state sample.
+
+use exc_dmp::{Coupling, DmpConfig, DmpState, TipDmp};
+use exc_messages::{
+    ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan, TipPose, TipWrench,
+};
+use exc_model::{ExcavatorModel, JointLimits, Kinematics};
+use exc_modulator::{ForcePattern, Modulator, ModulatorOutput};
+use exc_observer::{MomentumObserver, ObserverInput};
+use nalgebra::Vector3;
+
+use crate::ControlError;
+use crate::config::{ControlConfig, StateChecks};
+use crate::plan::tip_dmp_of;
+
+/// Whether the modulator's coupling bends the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControlMode {
+    /// The planner's DMP alone; the modulator still computes (and reports) its feedback.
+    Nominal,
+    /// The DMP bent by the force-pattern coupling (eq. 2.6, 3.1–3.2).
+    Modulated,
+}
+
+/// Where the current cycle is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CyclePhase {
+    /// No plan.
+    #[default]
+    Idle,
+    /// Following the plan, the bucket not yet in the ground.
+    Approach,
+    /// In contact: the pattern's time runs and the modulator acts.
+    Digging,
+    /// Past the pattern's end: the plan finishes without coupling.
+    Finishing,
+}
+
+/// Everything one step produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// What the sensor driver forwards to the machine (or, with `hold`, replaces by stop).
+    pub command: JointCommand,
+    /// The observer's estimate with the pattern and the feedback ratio.
+    pub estimate: ForceEstimate,
+    /// The modulator's full answer (zero before contact and without a plan).
+    pub modulation: ModulatorOutput,
+    /// The cycle phase after this step.
+    pub phase: CyclePhase,
+    /// Time in the normalised pattern (s), while digging.
+    pub pattern_time_s: Option<f64>,
+}
+
+/// Counters over the controller's life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ControlStats {
+    /// Steps taken.
+    pub steps: u64,
+    /// Steps that held instead of following the plan.
+    pub holds: u64,
+    /// Steps whose reference was clamped into the joint limits.
+    pub joint_limited: u64,
+}
+
+struct ActivePlan {
+    cycle: u64,
+    dmp: TipDmp,
+    states: [DmpState; 3],
+    elapsed_s: f64,
+    contact_at_s: Option<f64>,
+    coupling: [f64; 2],
+    trajectory_slope_rad: f64,
+    terrain_slope_rad: f64,
+}
+
+/// State checks → momentum observer → force-pattern modulator → DMP step → inverse
+/// kinematics → joint references, at the observer's step (1 kHz). No I/O, no clock: the
+/// caller feeds machine-state samples and plans and publishes what comes out.
+///
+/// It **holds** (a command with `hold` set and the reason, the references frozen where
+/// the hold began) when the state is invalid (validity flags, NaN/inf, out of range: such a
+/// sample never reaches the observer), when there is no valid plan, or when the plan's
+/// pose is out of reach. After a held state sample the observer restarts (its integral
+/// must not span a gap); the plan resumes where it stopped.
+pub struct Controller {
+    kinematics: Kinematics,
+    limits: JointLimits,
+    checks: StateChecks,
+    observer: MomentumObserver,
+    observer_restart: bool,
+    modulator: Modulator,
+    contact_force_n: f64,
+    dmp: DmpConfig,
+    mode: ControlMode,
+    step_s: f64,
+    plan: Option<ActivePlan>,
+    hold_at: Option<Vector3<f64>>,
+    last_ref: Option<Vector3<f64>>,
+    seq: u64,
+    stats: ControlStats,
+}
+
+fn hold_name(reason: &str) -> Name {
+    Name::new(reason)
+}
+
+impl Controller {
+    /// A controller of `model` following `pattern` × `pattern_scale` (the medium factor).
+    pub fn new(
+        model: &ExcavatorModel,
+        config: &ControlConfig,
+        dmp: DmpConfig,
+        pattern: ForcePattern,
+        pattern_scale: f64,
+        mode: ControlMode,
+    ) -> Result<Self, ControlError> {
+        let observer =
+            MomentumObserver::new(model, &config.observer).map_err(|e| ControlError::Config {
+                origin: "control.toml".into(),
+                reason: format!("observer: {e}"),
+            })?;
+        let modulator = Modulator::new(pattern, pattern_scale, config.modulation.f_margin_n)
+            .map_err(|e| ControlError::Config {
+                origin: "control.toml".into(),
+                reason: e.to_string(),
+            })?;
+        dmp.validate().map_err(|e| ControlError::Config {
+            origin: "dmp.toml".into(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            kinematics: model.kinematics,
+            limits: model.kinematics.limits,
+            checks: config.state,
+            observer,
+            observer_restart: false,
+            modulator,
+            contact_force_n: config.modulation.contact_force_n,
+            dmp,
+            mode,
+            step_s: config.observer.step_s,
+            plan: None,
+            hold_at: None,
+            last_ref: None,
+            seq: 0,
+            stats: ControlStats::default(),
+        })
+    }
+
+    /// Starts a cycle on `plan` from its beginning. An invalid or mismatched plan is
+    /// refused with the reason; the controller then holds until a good one arrives.
+    pub fn set_plan(&mut self, plan: &NominalPlan) -> Result<(), ControlError> {
+        match tip_dmp_of(plan, &self.dmp) {
+            Ok(dmp) => {
+                self.plan = Some(ActivePlan {
+                    cycle: plan.cycle,
+                    states: dmp.start_state(),
+                    dmp,
+                    elapsed_s: 0.0,
+                    contact_at_s: None,
+                    coupling: [0.0; 2],
+                    trajectory_slope_rad: plan.trajectory_slope_rad,
+                    terrain_slope_rad: plan.terrain_slope_rad,
+                });
+                Ok(())
+            }
+            Err(e) => {
+                self.plan = None;
+                Err(e)
+            }
+        }
+    }
+
+    /// The cycle of the plan being followed.
+    pub fn plan_cycle(&self) -> Option<u64> {
+        self.plan.as_ref().map(|p| p.cycle)
+    }
+
+    /// Time since the plan started (s), counted in control steps actually followed.
+    pub fn plan_elapsed_s(&self) -> Option<f64> {
+        self.plan.as_ref().map(|p| p.elapsed_s)
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> ControlStats {
+        self.stats
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> ControlMode {
+        self.mode
+    }
+
+    /// The modulator (pattern and scale in use).
+    pub fn modulator(&self) -> &Modulator {
+        &self.modulator
+    }
+
+    /// Replaces the medium scale (e.g. an online estimate); out of range is refused.
+    pub fn set_pattern_scale(&mut self, scale: f64) -> Result<(), ControlError> {
+        self.modulator
+            .set_scale(scale)
+            .map_err(|e| ControlError::Plan(e.to_string()))
+    }
+
+    /// One control step on one machine-state sample.
+    pub fn step(&mut self, state: &MachineState) -> ControlOutput {
+        self.stats.steps += 1;
+        self.seq += 1;
+        let header = Header {
+            seq: self.seq,
+            stamp_ns: state.header.stamp_ns,
+            source: Name::new("controller"),
+        };
+        if let Err(reason) = self.check(state) {
+            self.observer_restart = true;
+            return self.hold(state, header, reason, None);
+        }
+        if self.observer_restart {
+            self.observer.reset();
+            self.observer_restart = false;
+        }
+        let input = ObserverInput {
+            joint_angle_rad: state.joint_angle_rad,
+            joint_rate_rad_s: state.joint_rate_rad_s,
+            head_pressure_pa: state.head_pressure_pa,
+            rod_pressure_pa: state.rod_pressure_pa,
+        };
+        let observed = match self.observer.step(&input) {
+            Ok(e) => e,
+            Err(_) => {
+                self.observer_restart = true;
+                return self.hold(state, header, "observer refused sample", None);
+            }
+        };
+        let w = observed.tip_wrench;
+        let mut estimate = ForceEstimate {
+            header,
+            valid: true,
+            tau_ext_nm: observed.tau_ext_nm.into(),
+            tip: TipWrench {
+                force_x_n: w[0],
+                force_z_n: w[1],
+                moment_nm: w[2],
+            },
+            force_norm_n: observed.force_norm_n,
+            near_singular: observed.near_singular,
+            pattern_force_n: 0.0,
+            feedback_ratio: 0.0,
+        };
+        let Some(plan) = self.plan.as_mut() else {
+            return self.hold(state, header, "no plan", Some(estimate));
+        };
+
+        // The pattern's clock starts at ground contact and maps the rest of the plan onto
+        // the pattern's normalised duration (a plan that starts at contact maps 1:1).
+        if plan.contact_at_s.is_none() && observed.force_norm_n > self.contact_force_n {
+            plan.contact_at_s = Some(plan.elapsed_s);
+        }
+        let tau = plan.dmp.dims[0].tau_s();
+        let duration = self.modulator.pattern().duration_s();
+        let pattern_time_s = plan
+            .contact_at_s
+            .map(|t0| (plan.elapsed_s - t0) * duration / (tau - t0).max(1.0));
+        let (phase, modulation) = match pattern_time_s {
+            None => (CyclePhase::Approach, ModulatorOutput::default()),
+            Some(t) if t > duration => (CyclePhase::Finishing, ModulatorOutput::default()),
+            Some(t) => (
+                CyclePhase::Digging,
+                self.modulator.step(
+                    t,
+                    observed.force_norm_n,
+                    plan.trajectory_slope_rad,
+                    plan.terrain_slope_rad,
+                ),
+            ),
+        };
+        estimate.pattern_force_n = modulation.pattern_n;
+        estimate.feedback_ratio = modulation.feedback_ratio;
+        let c = match self.mode {
+            ControlMode::Modulated => modulation.coupling,
+            ControlMode::Nominal => [0.0; 2],
+        };
+        let dt = self.step_s;
+        let couplings = [
+            Coupling::new(c[0], (c[0] - plan.coupling[0]) / dt),
+            Coupling::new(c[1], (c[1] - plan.coupling[1]) / dt),
+            Coupling::NONE,
+        ];
+        // Step a copy: if the pose is out of reach the plan stays where it was.
+        let mut states = plan.states;
+        let pose = plan.dmp.step(&mut states, dt, couplings);
+        let tip = exc_model::TipPose {
+            x_m: pose[0],
+            z_m: pose[1],
+            phi_rad: pose[2],
+        };
+        let theta = match self.kinematics.inverse_ignoring_limits(&tip) {
+            Ok(theta) => theta,
+            Err(_) => {
+                return self.hold(state, header, "plan pose unreachable", Some(estimate));
+            }
+        };
+        if let Some(plan) = self.plan.as_mut() {
+            plan.states = states;
+            plan.elapsed_s += dt;
+            plan.coupling = c;
+        }
+        let limited = self.limits.clamp(&theta);
+        if limited != theta {
+            self.stats.joint_limited += 1;
+        }
+        let rate = self
+            .last_ref
+            .map_or(Vector3::zeros(), |last| (limited - last) / dt);
+        self.last_ref = Some(limited);
+        self.hold_at = None;
+        ControlOutput {
+            command: JointCommand {
+                header,
+                state_seq: state.header.seq,
+                hold: false,
+                hold_reason: Name::EMPTY,
+                joint_angle_ref_rad: limited.into(),
+                joint_rate_ref_rad_s: rate.into(),
+                tip_ref: TipPose {
+                    x_m: pose[0],
+                    z_m: pose[1],
+                    phi_rad: pose[2],
+                },
+            },
+            estimate,
+            modulation,
+            phase,
+            pattern_time_s,
+        }
+    }
+
+    /// Validity flags, finiteness and plausible ranges; the reason fits a `Name`.
+    fn check(&self, state: &MachineState) -> Result<(), &'static str> {
+        if !state.valid.joints {
+            return Err("joint sensors invalid");
+        }
+        if !state.valid.pressures {
+            return Err("pressure sensors invalid");
+        }
+        let all = state
+            .joint_angle_rad
+            .iter()
+            .chain(&state.joint_rate_rad_s)
+            .chain(&state.head_pressure_pa)
+            .chain(&state.rod_pressure_pa);
+        if all.clone().any(|v| !v.is_finite()) {
+            return Err("state not finite");
+        }
+        let margin = self.checks.joint_limit_margin_rad;
+        for i in 0..3 {
+            let a = state.joint_angle_rad[i];
+            if a < self.limits.min_rad[i] - margin || a > self.limits.max_rad[i] + margin {
+                return Err("joint angle out of range");
+            }
+            if state.joint_rate_rad_s[i].abs() > self.checks.max_joint_rate_rad_s {
+                return Err("joint rate out of range");
+            }
+        }
+        let p_max = self.checks.max_pressure_pa;
+        if state
+            .head_pressure_pa
+            .iter()
+            .chain(&state.rod_pressure_pa)
+            .any(|p| *p < 0.0 || *p > p_max)
+        {
+            return Err("pressure out of range");
+        }
+        Ok(())
+    }
+
+    fn hold(
+        &mut self,
+        state: &MachineState,
+        header: Header,
+        reason: &str,
+        estimate: Option<ForceEstimate>,
+    ) -> ControlOutput {
+        self.stats.holds += 1;
+        // Hold where the last reference was, else where the (finite, in-range) state says
+        // the arm is; a state that is neither gives the limits' clamp of zero.
+        let measured = Vector3::from(state.joint_angle_rad);
+        let at = *self.hold_at.get_or_insert_with(|| match self.last_ref {
+            Some(r) => r,
+            None if measured.iter().all(|v| v.is_finite()) => self.limits.clamp(&measured),
+            None => self.limits.clamp(&Vector3::zeros()),
+        });
+        let phase = match &self.plan {
+            None => CyclePhase::Idle,
+            Some(p) if p.contact_at_s.is_some() => CyclePhase::Digging,
+            Some(_) => CyclePhase::Approach,
+        };
+        let tip = self.kinematics.forward(&at);
+        ControlOutput {
+            command: JointCommand {
+                header,
+                state_seq: state.header.seq,
+                hold: true,
+                hold_reason: hold_name(reason),
+                joint_angle_ref_rad: at.into(),
+                joint_rate_ref_rad_s: [0.0; 3],
+                tip_ref: TipPose {
+                    x_m: tip.x_m,
+                    z_m: tip.z_m,
+                    phi_rad: tip.phi_rad,
+                },
+            },
+            estimate: estimate.unwrap_or(ForceEstimate {
+                header,
+                valid: false,
+                ..Default::default()
+            }),
+            modulation: ModulatorOutput::default(),
+            phase,
+            pattern_time_s: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::imitate_plan;
+    use exc_messages::Validity;
+    use exc_model::MachineParams;
+    use exc_modulator::PatternSample;
+
+    const CONTROL: &str = include_str!("../../../config/control.toml");
+
+    fn controller(mode: ControlMode) -> (Controller, NominalPlan) {
+        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        // A flat 50 kN pattern.
+        let pattern = ForcePattern::new(
+            vec![
+                PatternSample {
+                    t_s: 0.0,
+                    mean_n: 50e3,
+                    sd_n: 0.0,
+                },
+                PatternSample {
+                    t_s: 6.5,
+                    mean_n: 50e3,
+                    sd_n: 0.0,
+                },
+            ],
+            "test",
+        )
+        .unwrap();
+        let dmp = DmpConfig::default();
+        let c = Controller::new(&model, &config, dmp, pattern, 1.0, mode).unwrap();
+        // A horizontal drag 0.3 m below the start posture's tip.
+        let start = model.kinematics.forward(&Vector3::new(0.35, -1.4, -0.5));
+        let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
+        let poses: Vec<[f64; 3]> = times
+            .iter()
+            .map(|t| [start.x_m - 0.3 * t, start.z_m, start.phi_rad])
+            .collect();
+        let plan = imitate_plan(&times, &poses, &dmp, 0.0, Header::default(), 1).unwrap();
+        (c, plan)
+    }
+
+    /// The state of an arm at rest at the start posture, holding itself against gravity
+    /// (pressures from the model's holding torque) plus `extra_nm` of external load.
+    fn state_at_rest(seq: u64, extra_nm: [f64; 3]) -> MachineState {
+        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let theta = Vector3::new(0.35, -1.4, -0.5);
+        let tau = model.dynamics.gravity_torque(&theta) - Vector3::from(extra_nm);
+        let arms = model.cylinders.moment_arms_m(&theta);
+        let (mut head, mut rod) = ([0.5e6; 3], [0.5e6; 3]);
+        for (j, joint) in exc_model::Joint::ALL.into_iter().enumerate() {
+            let cyl = model.cylinders.cylinder(joint);
+            let force = tau[j] / arms[j];
+            if force >= 0.0 {
+                head[j] = (force + cyl.rod_annulus_area_m2 * rod[j]) / cyl.head_area_m2;
+            } else {
+                rod[j] = (cyl.head_area_m2 * head[j] - force) / cyl.rod_annulus_area_m2;
+            }
+        }
+        MachineState {
+            header: Header {
+                seq,
+                stamp_ns: seq * 1_000_000,
+                ..Default::default()
+            },
+            joint_angle_rad: theta.into(),
+            joint_rate_rad_s: [0.0; 3],
+            head_pressure_pa: head,
+            rod_pressure_pa: rod,
+            valid: Validity::ALL,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn holds_without_a_plan_and_on_bad_state_saying_why() {
+        let (mut c, plan) = controller(ControlMode::Nominal);
+        let out = c.step(&state_at_rest(1, [0.0; 3]));
+        assert!(out.command.hold);
+        assert_eq!(out.command.hold_reason.as_str(), "no plan");
+        assert!(out.estimate.valid, "the observer runs without a plan");
+        c.set_plan(&plan).unwrap();
+        assert!(!c.step(&state_at_rest(2, [0.0; 3])).command.hold);
+
+        let mut nan = state_at_rest(3, [0.0; 3]);
+        nan.head_pressure_pa[1] = f64::NAN;
+        let out = c.step(&nan);
+        assert!(out.command.hold && !out.estimate.valid);
+        assert_eq!(out.command.hold_reason.as_str(), "state not finite");
+        let mut flagged = state_at_rest(4, [0.0; 3]);
+        flagged.valid.pressures = false;
+        assert_eq!(
+            c.step(&flagged).command.hold_reason.as_str(),
+            "pressure sensors invalid"
+        );
+        let mut wild = state_at_rest(5, [0.0; 3]);
+        wild.joint_angle_rad[2] = 2.0;
+        assert_eq!(
+            c.step(&wild).command.hold_reason.as_str(),
+            "joint angle out of range"
+        );
+        let mut fast = state_at_rest(6, [0.0; 3]);
+        fast.joint_rate_rad_s[0] = 50.0;
+        assert_eq!(
+            c.step(&fast).command.hold_reason.as_str(),
+            "joint rate out of range"
+        );
+        // The hold keeps the last reference, not the bad sample's angles.
+        let held = c.step(&wild).command.joint_angle_ref_rad;
+        assert!((held[2] - (-0.5)).abs() < 0.05, "{held:?}");
+        assert_eq!(c.stats().holds, 6);
+        // A good sample resumes the plan, with the observer restarted.
+        let out = c.step(&state_at_rest(7, [0.0; 3]));
+        assert!(!out.command.hold && out.estimate.force_norm_n == 0.0);
+    }
+
+    #[test]
+    fn a_force_above_the_pattern_bends_the_modulated_path_up_and_not_the_nominal() {
+        let mut tips = Vec::new();
+        for mode in [ControlMode::Nominal, ControlMode::Modulated] {
+            let (mut c, plan) = controller(mode);
+            c.set_plan(&plan).unwrap();
+            // 200 kN·m on the arm joint: far above the 50 kN pattern at the tip.
+            let mut last = None;
+            for k in 0..800 {
+                last = Some(c.step(&state_at_rest(k, [0.0, 2.0e5, 0.0])));
+            }
+            let out = last.unwrap();
+            assert_eq!(out.phase, CyclePhase::Digging, "{mode:?}");
+            assert!(
+                out.estimate.force_norm_n > 60e3,
+                "{}",
+                out.estimate.force_norm_n
+            );
+            assert_eq!(out.modulation.feedback_ratio, 1.0);
+            tips.push(out.command.tip_ref.z_m);
+        }
+        // 0.8 s at fb = 1 lifts the path by a good part of c1/β_y = 0.52 m.
+        let lift = tips[1] - tips[0];
+        assert!(
+            lift > 0.1 && lift < 0.52,
+            "modulated − nominal z = {lift} m"
+        );
+    }
+}

@@ -1,0 +1,316 @@
+//! One digging cycle in one process (`exc sim`, and later `exc experiments`): the
+//! simulator, the sensor decoder, the controller and the supervisor's force-overload
+//! check, exchanging exactly what the process set exchanges over iceoryx2 — sensor CAN
+//! frames → `MachineState` → controller → joint references → actuator CAN frames — but
+//! called in turn, one millisecond of machine time per step, as fast as the CPU goes.
+//!
+//! The controller never sees the plant's truth: it gets the decoded sensor frames. The
+//! truth is used for the metrics only (DESIGN §9): payload when the tip is 0.5 m above
+//! the ground after digging, overloads, depth, and the observer's error against the whole
+//! external load on the bucket.
+//!
+//! What it is not: no bus, no clocks, no processes (that is `exc run`).
+
+use std::path::{Path, PathBuf};
+
+use exc_can::{StateDecoder, StateDecoderConfig};
+use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, CyclePhase, plan};
+use exc_dmp::DmpConfig;
+use exc_messages::{CanFrameBatch, Header, MachineState, Name, NominalPlan, SupervisorStatus};
+use exc_modulator::ForcePattern;
+use exc_plant::open_loop::{
+    CycleMeter, CycleReport, Replay, STEP_S, actuator_frame, command_frame,
+};
+use exc_plant::simulator::{SimConfig, SimOutput, Simulator};
+use exc_plant::trajectory::Trajectory;
+use exc_supervisor::{ForceOverload, Verdict, parse_mode, reason_name};
+
+/// How the cycle is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The taught path replayed through IK; the controller runs alongside (its estimate
+    /// and pattern are reported) but does not command.
+    OpenLoop,
+    /// The controller follows the nominal plan without force feedback.
+    Nominal,
+    /// The controller bends the plan by the force pattern.
+    Modulated,
+}
+
+impl Mode {
+    /// `open-loop`, `nominal`, `modulated`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::OpenLoop => "open-loop",
+            Mode::Nominal => "nominal",
+            Mode::Modulated => "modulated",
+        }
+    }
+}
+
+/// A cycle that cannot be set up or run.
+#[derive(Debug, thiserror::Error)]
+pub enum HeadlessError {
+    /// A configuration file or value.
+    #[error("{0}")]
+    Config(String),
+    /// The plant failed (a divergence).
+    #[error("plant: {0}")]
+    Plant(#[from] exc_plant::PlantError),
+}
+
+fn config_error(e: impl std::fmt::Display) -> HeadlessError {
+    HeadlessError::Config(e.to_string())
+}
+
+/// Closed-loop cycles run at most this long past the plan's τ before they are ended.
+pub const OVERTIME_S: f64 = 2.0;
+
+/// Everything a cycle is built from, read from the configuration directory.
+#[derive(Debug, Clone)]
+pub struct CycleSetup {
+    /// The simulator (machine, scenario with its `--set`s, soil, DBC, start posture).
+    pub sim: SimConfig,
+    /// `config/control.toml`.
+    pub control: ControlConfig,
+    /// `config/dmp.toml`.
+    pub dmp: DmpConfig,
+    /// The expert force pattern the controller follows.
+    pub pattern: ForcePattern,
+    /// The taught path of the scenario, with the scenario's depth offset applied.
+    pub trajectory: Trajectory,
+    /// Where the pattern was read from.
+    pub pattern_path: PathBuf,
+}
+
+impl CycleSetup {
+    /// Reads the scenario (with `sets`), the machine, soil, DBC, controller, DMP and
+    /// pattern files under `config_dir`; every error names its file and key.
+    pub fn load(config_dir: &Path, scenario: &str, sets: &[String]) -> Result<Self, HeadlessError> {
+        let sim = SimConfig::load(config_dir, scenario, sets).map_err(config_error)?;
+        let control =
+            ControlConfig::load(&config_dir.join("control.toml")).map_err(config_error)?;
+        let dmp = DmpConfig::load(&config_dir.join("dmp.toml")).map_err(config_error)?;
+        let pattern_path = config_dir.join(&control.modulation.pattern);
+        let pattern = ForcePattern::load(&pattern_path).map_err(config_error)?;
+        let file = &sim.scenario.trajectory.file;
+        let path = if file.contains('/') {
+            PathBuf::from(file)
+        } else {
+            config_dir.join("trajectories").join(file)
+        };
+        let trajectory = Trajectory::load(&path)
+            .map_err(config_error)?
+            .shifted(0.0, sim.scenario.trajectory.depth_offset_m);
+        // Checked here so that a bad mode fails at start, not at the first crossing.
+        parse_mode(&sim.scenario.supervisor.mode)
+            .map_err(|e| HeadlessError::Config(format!("supervisor.mode: {e}")))?;
+        control
+            .pattern_scale(&sim.scenario.soil.preset)
+            .map_err(config_error)?;
+        Ok(Self {
+            sim,
+            control,
+            dmp,
+            pattern,
+            trajectory,
+            pattern_path,
+        })
+    }
+
+    /// The nominal plan for now: the scenario's taught path imitated as DMPs, told the
+    /// terrain's slope as the scenario (plus its feature bias) gives it — the stand-in for
+    /// the LiDAR features until the learned planner exists.
+    pub fn nominal_plan(&self) -> Result<NominalPlan, HeadlessError> {
+        let steps = (self.trajectory.duration_s() / STEP_S).round() as usize;
+        let times: Vec<f64> = (0..=steps).map(|k| k as f64 * STEP_S).collect();
+        let poses: Vec<[f64; 3]> = times
+            .iter()
+            .map(|t| {
+                let p = self.trajectory.at(*t);
+                [p.x_m, p.z_m, p.phi_rad]
+            })
+            .collect();
+        let scenario = &self.sim.scenario;
+        let slope =
+            (scenario.terrain.slope_deg + scenario.planner.features_bias.slope_deg).to_radians();
+        let header = Header {
+            source: Name::new("planner"),
+            ..Default::default()
+        };
+        plan::imitate_plan(&times, &poses, &self.dmp, slope, header, 0).map_err(config_error)
+    }
+}
+
+/// One step as a recorder would log it.
+pub struct StepView<'a> {
+    /// What the simulator produced (sensor frames, truth, LiDAR scan).
+    pub sim: &'a SimOutput,
+    /// The decoded state the controller saw.
+    pub state: &'a MachineState,
+    /// What the controller made of it.
+    pub control: &'a ControlOutput,
+    /// The actuator frames sent to the machine after it.
+    pub commands: &'a CanFrameBatch,
+    /// The supervisor's status after it.
+    pub supervisor: &'a SupervisorStatus,
+}
+
+/// A cycle's results: the plant's metrics and the controller's.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CycleResult {
+    /// Metrics measured on the plant (DESIGN §9).
+    #[serde(flatten)]
+    pub report: CycleReport,
+    /// The supervisor halted (enforce) or would have (monitor).
+    pub halted: bool,
+    /// Why, as in the JSON (`force_overload`), if it did.
+    pub halt_reason: Option<&'static str>,
+    /// RMS of the estimated force minus the scaled expert pattern over the digging phase.
+    pub force_rmse_n: Option<f64>,
+    /// RMS of the estimated minus the true external tip force (vector) over the cycle.
+    pub observer_rmse_n: f64,
+    /// Largest true external load on the bucket (contact plus carried soil).
+    pub peak_external_force_n: f64,
+    /// Largest estimated tip force.
+    pub peak_estimate_n: f64,
+    /// Controller steps that held.
+    pub hold_steps: u64,
+    /// Steps whose reference was clamped into the joint limits.
+    pub joint_limited_steps: u64,
+    /// Times the estimate crossed the force limit.
+    pub would_halt_count: u32,
+}
+
+/// Runs one cycle of `mode` (with LiDAR scans in the step views when `with_lidar`);
+/// `observe` sees every step.
+pub fn run_cycle(
+    setup: &CycleSetup,
+    mode: Mode,
+    with_lidar: bool,
+    mut observe: impl FnMut(&StepView<'_>),
+) -> Result<CycleResult, HeadlessError> {
+    let scenario = &setup.sim.scenario;
+    let model = exc_model::ExcavatorModel::new(&setup.sim.machine).map_err(config_error)?;
+    let control_mode = match mode {
+        Mode::Modulated => ControlMode::Modulated,
+        Mode::Nominal | Mode::OpenLoop => ControlMode::Nominal,
+    };
+    let scale = setup
+        .control
+        .pattern_scale(&scenario.soil.preset)
+        .map_err(config_error)?;
+    let mut controller = Controller::new(
+        &model,
+        &setup.control,
+        setup.dmp,
+        setup.pattern.clone(),
+        scale,
+        control_mode,
+    )
+    .map_err(config_error)?;
+    controller
+        .set_plan(&setup.nominal_plan()?)
+        .map_err(config_error)?;
+    let supervisor_mode = parse_mode(&scenario.supervisor.mode)
+        .map_err(|e| HeadlessError::Config(format!("supervisor.mode: {e}")))?;
+    let mut supervisor = ForceOverload::new(supervisor_mode, scenario.supervisor.force_limit_n)
+        .map_err(config_error)?;
+    let dbc = setup.sim.dbc.clone();
+    let mut decoder =
+        StateDecoder::new(&dbc, StateDecoderConfig::default()).map_err(config_error)?;
+    let replay = Replay::new(&setup.sim.machine, &setup.trajectory)?;
+    let rated_load_kg = setup.sim.machine.bucket.rated_load_kg;
+
+    let mut sim = Simulator::new(setup.sim.clone())?;
+    sim.set_lidar(with_lidar);
+    let mut meter = CycleMeter::new(&sim);
+
+    let max_steps = match mode {
+        Mode::OpenLoop => replay.steps(),
+        _ => ((setup.dmp.tau_s + OVERTIME_S) / STEP_S).round() as usize,
+    };
+    let mut result_force_sq = (0.0, 0usize);
+    let mut observer_sq = (0.0, 0usize);
+    let (mut peak_external, mut peak_estimate) = (0.0f64, 0.0f64);
+    let mut commands = CanFrameBatch::default();
+    for k in 0..max_steps {
+        let output = sim.output().clone();
+        let stamp_ns = sim.stamp_ns();
+        let state = decoder.decode(&output.frames, stamp_ns, k as u64);
+        let control = controller.step(&state);
+        let verdict = supervisor.check(&control.estimate);
+
+        let truth = &output.truth;
+        let (ex, ez) = (truth.external.force_x_n, truth.external.force_z_n);
+        peak_external = peak_external.max(ex.hypot(ez));
+        if control.estimate.valid {
+            peak_estimate = peak_estimate.max(control.estimate.force_norm_n);
+            let e = control.estimate.tip;
+            observer_sq.0 += (e.force_x_n - ex).powi(2) + (e.force_z_n - ez).powi(2);
+            observer_sq.1 += 1;
+        }
+        if control.phase == CyclePhase::Digging {
+            let err = control.estimate.force_norm_n - control.modulation.pattern_n;
+            result_force_sq.0 += err * err;
+            result_force_sq.1 += 1;
+        }
+
+        commands.frames.clear();
+        commands.header = Header {
+            seq: k as u64,
+            stamp_ns,
+            source: Name::new("headless"),
+        };
+        let frame = match mode {
+            Mode::OpenLoop => command_frame(&dbc, &replay.target(k).0, k)?,
+            _ if verdict == Verdict::Halt || control.command.hold => actuator_frame(
+                &dbc,
+                &nalgebra::Vector3::from(control.command.joint_angle_ref_rad),
+                exc_can::excavator::ENABLE_STOP,
+                k,
+            )?,
+            _ => command_frame(
+                &dbc,
+                &nalgebra::Vector3::from(control.command.joint_angle_ref_rad),
+                k,
+            )?,
+        };
+        commands
+            .frames
+            .push(frame)
+            .map_err(|e| HeadlessError::Config(format!("command batch: {e}")))?;
+        sim.apply_commands(&commands);
+        observe(&StepView {
+            sim: &output,
+            state: &state,
+            control: &control,
+            commands: &commands,
+            supervisor: supervisor.status(),
+        });
+        sim.step()?;
+
+        let weighed = meter.after_step(&sim);
+        if weighed && mode != Mode::OpenLoop {
+            break;
+        }
+        if verdict == Verdict::Halt && sim.plant().truth().theta_dot.norm() < 1e-3 {
+            break;
+        }
+    }
+    let report = meter.finish(&sim, rated_load_kg);
+    let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
+    let stats = controller.stats();
+    Ok(CycleResult {
+        report,
+        halted: supervisor.halt_reason().is_some(),
+        halt_reason: supervisor.halt_reason().map(reason_name),
+        force_rmse_n: rms(result_force_sq),
+        observer_rmse_n: rms(observer_sq).unwrap_or(0.0),
+        peak_external_force_n: peak_external,
+        peak_estimate_n: peak_estimate,
+        hold_steps: stats.holds,
+        joint_limited_steps: stats.joint_limited,
+        would_halt_count: supervisor.status().would_halt_count,
+    })
+}
