@@ -19,6 +19,18 @@ pub struct ControlConfig {
     pub modulation: ModulationConfig,
     /// Checks of every machine-state sample before it reaches the observer.
     pub state: StateChecks,
+    /// How the plan's clock follows the machine.
+    pub tracking: Tracking,
+}
+
+/// How the plan's clock follows the machine.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tracking {
+    /// Phase stopping: the plan advances by dt / (1 + k e²) per step, e the distance (m)
+    /// between the measured tip and the plan's tip (1/m², ≥ 0; 0 = the plan's clock runs
+    /// at real time whatever the machine does).
+    pub phase_stop_per_m2: f64,
 }
 
 /// Force-pattern modulation settings (DESIGN §6).
@@ -123,6 +135,12 @@ impl ControlConfig {
             ));
         }
         positive("state.max_joint_rate_rad_s", s.max_joint_rate_rad_s)?;
+        let k = self.tracking.phase_stop_per_m2;
+        if !(k.is_finite() && (0.0..=1e4).contains(&k)) {
+            return Err(format!(
+                "`tracking.phase_stop_per_m2` = {k} must be in [0, 1e4]"
+            ));
+        }
         positive("state.max_pressure_pa", s.max_pressure_pa)?;
         Ok(())
     }
@@ -146,7 +164,12 @@ mod tests {
     #[test]
     fn bad_values_name_their_key() {
         for (from, to, key) in [
-            ("f_margin_n = 5000.0", "f_margin_n = -1.0", "f_margin_n"),
+            ("f_margin_n = 40000.0", "f_margin_n = -1.0", "f_margin_n"),
+            (
+                "phase_stop_per_m2 = 25.0",
+                "phase_stop_per_m2 = -1.0",
+                "phase_stop_per_m2",
+            ),
             (
                 "contact_force_n =",
                 "contact_force_n = nan #",

@@ -90,6 +90,7 @@ pub struct Controller {
     observer_restart: bool,
     modulator: Modulator,
     contact_force_n: f64,
+    phase_stop_per_m2: f64,
     dmp: DmpConfig,
     mode: ControlMode,
     step_s: f64,
@@ -136,6 +137,7 @@ impl Controller {
             observer_restart: false,
             modulator,
             contact_force_n: config.modulation.contact_force_n,
+            phase_stop_per_m2: config.tracking.phase_stop_per_m2,
             dmp,
             mode,
             step_s: config.observer.step_s,
@@ -176,7 +178,7 @@ impl Controller {
         self.plan.as_ref().map(|p| p.cycle)
     }
 
-    /// Time since the plan started (s), counted in control steps actually followed.
+    /// Time along the plan (s): control steps followed, slowed while the bucket lags.
     pub fn plan_elapsed_s(&self) -> Option<f64> {
         self.plan.as_ref().map(|p| p.elapsed_s)
     }
@@ -281,7 +283,15 @@ impl Controller {
             ControlMode::Modulated => modulation.coupling,
             ControlMode::Nominal => [0.0; 2],
         };
-        let dt = self.step_s;
+        // Phase stopping (Ijspeert et al. 2013, §2.3): the plan's clock slows while the
+        // bucket lags its reference — a stalled cut waits for the machine instead of the
+        // reference running away from it (which would leave the modulator bending a path
+        // the bucket is nowhere near).
+        let measured = self
+            .kinematics
+            .forward(&Vector3::from(state.joint_angle_rad));
+        let lag_m = (measured.x_m - plan.states[0].y).hypot(measured.z_m - plan.states[1].y);
+        let dt = self.step_s / (1.0 + self.phase_stop_per_m2 * lag_m * lag_m);
         let couplings = [
             Coupling::new(c[0], (c[0] - plan.coupling[0]) / dt),
             Coupling::new(c[1], (c[1] - plan.coupling[1]) / dt),
@@ -546,10 +556,10 @@ mod tests {
         for mode in [ControlMode::Nominal, ControlMode::Modulated] {
             let (mut c, plan) = controller(mode);
             c.set_plan(&plan).unwrap();
-            // 200 kN·m on the arm joint: far above the 50 kN pattern at the tip.
+            // 600 kN·m on the arm joint: well above the 50 kN pattern + f_margin at the tip.
             let mut last = None;
             for k in 0..800 {
-                last = Some(c.step(&state_at_rest(k, [0.0, 2.0e5, 0.0])));
+                last = Some(c.step(&state_at_rest(k, [0.0, 6.0e5, 0.0])));
             }
             let out = last.unwrap();
             assert_eq!(out.phase, CyclePhase::Digging, "{mode:?}");
@@ -566,6 +576,23 @@ mod tests {
         assert!(
             lift > 0.1 && lift < 0.52,
             "modulated − nominal z = {lift} m"
+        );
+    }
+
+    #[test]
+    fn the_plan_waits_for_a_bucket_that_lags_it() {
+        // The arm stays at the start posture while the plan drags away from it: with phase
+        // stopping the plan's clock slows as the lag grows.
+        let (mut c, plan) = controller(ControlMode::Nominal);
+        c.set_plan(&plan).unwrap();
+        for k in 0..3000 {
+            c.step(&state_at_rest(k, [0.0; 3]));
+        }
+        let elapsed = c.plan_elapsed_s().unwrap();
+        // Free running would be 3.0 s; at 0.3 m/s the lag passes 0.2 m (half speed) early.
+        assert!(
+            elapsed > 0.5 && elapsed < 2.0,
+            "plan clock {elapsed} s after 3 s"
         );
     }
 }

@@ -17,7 +17,7 @@ mod config;
 mod controller;
 pub mod plan;
 
-pub use config::{ControlConfig, ModulationConfig, StateChecks};
+pub use config::{ControlConfig, ModulationConfig, StateChecks, Tracking};
 pub use controller::{ControlMode, ControlOutput, ControlStats, Controller, CyclePhase};
 
 /// A configuration, plan or pattern the controller cannot use.

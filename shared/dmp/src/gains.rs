@@ -47,16 +47,16 @@ impl DmpGains {
         c2: 0.3,
     };
 
-    /// The project's default (DESIGN §6; the reasoning is in `config/dmp.toml`), for
-    /// τ = [`CYCLE_TAU_S`]: α_y = 25, β_y = α_y/4 (critically damped, Ijspeert et al.
-    /// 2013), α_s = ln 100, c1 = 3.25 m (c1/τ = 0.5 m/s; steady shift c1/β_y = 0.52 m per
-    /// unit C), c2 = c1·τ = 21.125 m·s (a step in C adds another c2/τ² = 0.5 m/s).
+    /// The project's default (DESIGN §6; the reasoning and the measurements behind it are
+    /// in `config/dmp.toml`), for τ = [`CYCLE_TAU_S`]: α_y = 25, β_y = α_y/4 (critically
+    /// damped, Ijspeert et al. 2013), α_s = ln 100, c1 = 1.625 m (c1/τ = 0.25 m/s; steady
+    /// shift c1/β_y = 0.26 m per unit C), c2 = 0 (no acceleration-level term).
     pub const DEFAULT: DmpGains = DmpGains {
         alpha_y: 25.0,
         beta_y: 6.25,
         alpha_s: ALPHA_S_DEFAULT,
-        c1: 3.25,
-        c2: 21.125,
+        c1: 1.625,
+        c2: 0.0,
     };
 
     /// A preset by name: `"default"` or `"thesis"`.

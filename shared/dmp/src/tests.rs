@@ -82,6 +82,14 @@ fn deviation_rk4(gains: DmpGains, c: f64, state: (f64, f64), duration: f64, dt: 
     out
 }
 
+/// Gains with both coupling terms on (α_y = 25 critically damped, c1 = 3.25, c2 = c1·τ),
+/// to check the coupling equations; the shipped default has c2 = 0 (config/dmp.toml).
+const COUPLED: DmpGains = DmpGains {
+    c1: 3.25,
+    c2: 21.125,
+    ..DmpGains::DEFAULT
+};
+
 #[test]
 fn imitates_digging_profile_within_1_cm() {
     for gains in [DmpGains::DEFAULT, DmpGains::THESIS] {
@@ -182,7 +190,7 @@ fn constant_coupling_shifts_by_c1_over_beta_y() {
     // Derivation: with f independent of y the deviation is linear; at steady state
     // τ ė = v_e + c1 C = 0 and −α_y β_y e − α_y v_e = 0, so e = c1 C / β_y. Checked here
     // against an independent RK4 integration (0.1 ms) of the deviation system.
-    for (gains, expected_shift) in [(DmpGains::DEFAULT, 0.52), (DmpGains::THESIS, 0.011_18)] {
+    for (gains, expected_shift) in [(COUPLED, 0.52), (DmpGains::THESIS, 0.011_18)] {
         let dmp = imitate_dig(1, gains);
         let duration = 5.0 * TAU;
         let nominal = dmp.rollout(DT, duration);
@@ -228,10 +236,16 @@ fn shift_within_one_cycle_per_unit_c() {
         let pushed = dmp.rollout_with(DT, TAU, |_| Coupling::new(1.0, 0.0));
         pushed.last().unwrap().1 - nominal.last().unwrap().1
     };
-    let default = at_tau(DmpGains::DEFAULT);
+    let default = at_tau(COUPLED);
     let thesis = at_tau(DmpGains::THESIS);
-    // Default: critically damped, settled to within 0.1 % of 0.52 m after one cycle.
+    // Critically damped at α_y = 25: settled to within 0.1 % of c1/β_y = 0.52 m after one
+    // cycle (the shipped default, c1 = 1.625, settles the same way to 0.26 m).
     assert!((default - 0.52).abs() < 1e-3 * 0.52, "default {default}");
+    let shipped = at_tau(DmpGains::DEFAULT);
+    assert!(
+        (shipped - 0.26).abs() < 1e-3 * 0.26,
+        "shipped default {shipped}"
+    );
     // Thesis: under-damped and slow at τ = 6.5 s: 11 mm steady, about 12 mm at t = τ.
     assert!(thesis > 0.011 && thesis < 0.013, "thesis {thesis}");
 }
@@ -281,10 +295,7 @@ fn a_step_in_coupling_acts_through_c2() {
     // Ċ = 1/dt: v jumps by c2/τ, so ẏ jumps by c2/τ², then the spring takes it back to
     // the nominal path (no steady offset from c2).
     let t0 = 2.0;
-    let gains = DmpGains {
-        c1: 0.0,
-        ..DmpGains::DEFAULT
-    };
+    let gains = DmpGains { c1: 0.0, ..COUPLED };
     let dmp = imitate_dig(1, gains);
     let duration = t0 + 3.0 * TAU;
     let nominal = dmp.rollout(DT, duration);
@@ -324,8 +335,8 @@ fn a_step_in_coupling_acts_through_c2() {
         deviation.last().unwrap().abs() < 1e-3 * peak,
         "no steady offset"
     );
-    // With c1 as well (the default), the step's first reaction doubles: c1/τ + c2/τ².
-    let both = imitate_dig(1, DmpGains::DEFAULT);
+    // With c1 as well, the step's first reaction is c1/τ + c2/τ².
+    let both = imitate_dig(1, COUPLED);
     let stepped = both.rollout_with(
         DT,
         duration,
@@ -334,7 +345,7 @@ fn a_step_in_coupling_acts_through_c2() {
     let nominal = both.rollout(DT, duration);
     let rate =
         ((stepped[k0 + 2].1 - nominal[k0 + 2].1) - (stepped[k0 + 1].1 - nominal[k0 + 1].1)) / DT;
-    let c1_rate = DmpGains::DEFAULT.c1 / TAU;
+    let c1_rate = COUPLED.c1 / TAU;
     assert!(
         (rate - c1_rate - expected_kick).abs() < 0.01 * rate,
         "rate {rate} m/s"

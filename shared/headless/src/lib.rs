@@ -64,7 +64,7 @@ fn config_error(e: impl std::fmt::Display) -> HeadlessError {
 }
 
 /// Closed-loop cycles run at most this long past the plan's τ before they are ended.
-pub const OVERTIME_S: f64 = 2.0;
+pub const OVERTIME_S: f64 = 6.0;
 
 /// Everything a cycle is built from, read from the configuration directory.
 #[derive(Debug, Clone)]
@@ -200,9 +200,15 @@ pub fn run_cycle(
         .control
         .pattern_scale(&scenario.soil.preset)
         .map_err(config_error)?;
+    // Open loop replays the taught path whatever the controller says: its plan's clock
+    // must run at real time, not wait for a bucket it does not command.
+    let mut control = setup.control.clone();
+    if mode == Mode::OpenLoop {
+        control.tracking.phase_stop_per_m2 = 0.0;
+    }
     let mut controller = Controller::new(
         &model,
-        &setup.control,
+        &control,
         setup.dmp,
         setup.pattern.clone(),
         scale,

@@ -52,7 +52,7 @@ pub struct ArmStep {
     pub head_pressure_pa: Vector3<f64>,
     /// Rod-side pressures.
     pub rod_pressure_pa: Vector3<f64>,
-    /// Cylinders at relief and (nearly) not moving.
+    /// Cylinders at relief and (nearly) not moving, away from their end stops.
     pub stalled: [bool; 3],
     /// Cylinders at relief (moving or not).
     pub saturated: [bool; 3],
@@ -219,7 +219,10 @@ impl HydraulicArm {
         }
         for j in 0..3 {
             let speed = (arms[j] * next_rate[j]).abs();
-            out.stalled[j] = out.saturated[j] && speed < self.servo.stall_speed_m_s;
+            // A cylinder held at the end of its stroke also reaches relief with the valve
+            // open; that is the stop working, not a stall against the load.
+            let at_stop = next[j] <= limits.min_rad[j] || next[j] >= limits.max_rad[j];
+            out.stalled[j] = out.saturated[j] && speed < self.servo.stall_speed_m_s && !at_stop;
         }
         self.theta = next;
         self.theta_dot = next_rate;

@@ -29,6 +29,14 @@ pub const CUT_LOOKAHEAD_M: f64 = 0.05;
 /// Band of the back shell that bears on the soil when the bucket is pushed back-first into
 /// it (estimate: about a sixth of the 1.8 m bucket).
 pub const BEARING_LENGTH_M: f64 = 0.3;
+/// Largest rake angle the FEE is evaluated at (100°, estimate). McKyes's wedge describes a
+/// blade up to about vertical; beyond, the bucket is swept upward or backward through the
+/// cut with its lip leaning over it, where the FEE's factors grow without bound (they
+/// diverge at α = π − δ − φ, ≈ 147° in clay) although no wedge is pushed.
+pub const MAX_RAKE_RAD: f64 = 100.0 * std::f64::consts::PI / 180.0;
+/// Time constant of the edge velocity that sets the cut frame (estimate: a few tens of
+/// steps, far shorter than the bucket's motion changes).
+pub const CUT_FRAME_SMOOTHING_S: f64 = 0.02;
 /// Below this tip speed the cut frame (direction of travel) is kept from the last motion.
 pub const FRAME_MIN_SPEED_M_S: f64 = 0.01;
 /// Ground friction coefficient of the tracks (DESIGN §8: drag beyond 0.55 × normal force).
@@ -130,6 +138,10 @@ pub struct Plant {
     time_s: f64,
     last_tip: Point2<f64>,
     last_frame: Option<CutFrame>,
+    /// The tip velocity low-passed over [`CUT_FRAME_SMOOTHING_S`].
+    travel_velocity: Vector2<f64>,
+    /// The step of the last [`Plant::step`] (s).
+    step_s: f64,
     obstacle_entry: Option<(Point2<f64>, Vector2<f64>)>,
     ledger: SoilLedger,
     /// Lift episodes.
@@ -181,6 +193,8 @@ impl Plant {
             time_s: 0.0,
             last_tip: Point2::new(tip.x_m, tip.z_m),
             last_frame: None,
+            travel_velocity: Vector2::zeros(),
+            step_s: 1e-3,
             obstacle_entry: None,
             ledger: SoilLedger::default(),
             lift: EpisodeCounter::default(),
@@ -247,17 +261,25 @@ impl Plant {
         tip_velocity: Vector2<f64>,
         blade: Vector2<f64>,
     ) -> (Vector2<f64>, Vector2<f64>, f64) {
-        // The direction of travel is taken from real motion only: a stalled bucket's
-        // velocity is noise, and a cut frame that followed it would flip the soil force.
-        if tip_velocity.norm() > FRAME_MIN_SPEED_M_S
-            && let Some(frame) = CutFrame::from_blade(tip_velocity, blade)
+        // The direction of travel is that of the edge's motion over the last
+        // CUT_FRAME_SMOOTHING_S (the chip and its wedge do not turn within a millisecond;
+        // a frame that followed each step's velocity made the soil force, the velocity
+        // and the cut depth chatter at period 2), and of real motion only: a stalled
+        // bucket's velocity is noise, and a frame that followed it would flip the force.
+        let alpha = (self.step_s / CUT_FRAME_SMOOTHING_S).min(1.0);
+        self.travel_velocity += (tip_velocity - self.travel_velocity) * alpha;
+        let travel_velocity = self.travel_velocity;
+        if travel_velocity.norm() > FRAME_MIN_SPEED_M_S
+            && let Some(frame) = CutFrame::from_blade(travel_velocity, blade)
         {
             self.last_frame = Some(frame);
         }
         // The cut depth is that of the soil the edge is about to cut: the cells behind it
-        // were lowered to its path on the last step.
+        // were lowered to its path on the last step. The look-ahead scales with the travel's
+        // horizontal part, so a bucket swept (nearly) vertically reads its own column
+        // continuously instead of jumping between the cut and the uncut side.
         let ahead_x = match self.last_frame {
-            Some(frame) => tip.x + frame.travel().x.signum() * CUT_LOOKAHEAD_M,
+            Some(frame) => tip.x + frame.travel().x * CUT_LOOKAHEAD_M,
             None => tip.x,
         };
         let surface = self
@@ -270,10 +292,20 @@ impl Plant {
         if depth > 0.0
             && let Some(frame) = self.last_frame
         {
+            // Lifting out of the cut, the FEE's depth is the chip's thickness across the
+            // travel: the full face for a horizontal drag, shrinking as the edge turns up,
+            // to nothing for a vertical lift, where no soil lies above the edge's own
+            // (already cut) column. Going down, the face ahead is intact: full depth.
+            let travel = frame.travel();
+            let chip_m = if travel.y > 0.0 {
+                depth * travel.x.abs()
+            } else {
+                depth
+            };
             let cut = CutGeometry {
-                depth_m: depth,
+                depth_m: chip_m,
                 width_m: self.bucket_width_m,
-                rake_angle_rad: frame.rake_angle_rad().clamp(0.1, 3.0),
+                rake_angle_rad: frame.rake_angle_rad().clamp(0.1, MAX_RAKE_RAD),
                 surcharge_pa: surcharge_pa_from_mass(
                     self.ledger.in_bucket_kg,
                     self.bucket_width_m,
@@ -293,8 +325,8 @@ impl Plant {
                 let gamma = self.soil.unit_weight_n_per_m3();
                 let q_ult = self.soil.cohesion_pa * factors.n_c
                     + cut.surcharge_pa * factors.n_q
-                    + 0.5 * gamma * depth * factors.n_gamma;
-                let cap_n = q_ult * depth * self.bucket_width_m;
+                    + 0.5 * gamma * chip_m * factors.n_gamma;
+                let cap_n = q_ult * chip_m * self.bucket_width_m;
                 let magnitude = force.tangential_n.hypot(force.normal_n);
                 let scale = if magnitude > cap_n {
                     cap_n / magnitude
@@ -314,7 +346,7 @@ impl Plant {
             // bowl side of the pin → tip line, 90° counter-clockwise (exc-model).
             let line = -blade / blade.norm().max(1e-9);
             let back = Vector2::new(-line.y, line.x);
-            let into = tip_velocity.dot(&back);
+            let into = travel_velocity.dot(&back);
             if into > 0.0 {
                 let factors = bearing_capacity_factors(self.soil.internal_friction_rad());
                 let gamma = self.soil.unit_weight_n_per_m3();
@@ -335,6 +367,7 @@ impl Plant {
         rate_ref: &Vector3<f64>,
         dt_s: f64,
     ) -> Result<&PlantTruth, PlantError> {
+        self.step_s = dt_s;
         let theta = self.arm.theta();
         let theta_dot = self.arm.theta_dot();
         let kinematics = &self.arm.model.kinematics;
@@ -346,7 +379,7 @@ impl Plant {
         let blade = joints.bucket_pin_m - Vector2::new(tip.x, tip.y);
 
         let jacobian = kinematics.jacobian(&theta);
-        let (obstacle, soil, depth) = self.contact_forces(tip, tip_velocity, blade);
+        let (obstacle, mut soil, depth) = self.contact_forces(tip, tip_velocity, blade);
         let torque_of = |f: Vector2<f64>| jacobian.transpose() * Vector3::new(f.x, f.y, 0.0);
         let tip_velocity_of = |arm: &HydraulicArm| {
             let v = jacobian * arm.theta_dot();
@@ -364,6 +397,13 @@ impl Plant {
             let speed = v_free.norm();
             if speed > 1e-9 {
                 let direction = v_free / speed;
+                // Passive: no part of the soil's resistance may push the bucket along its
+                // own motion (the cut frame follows the motion with a lag, so after a
+                // quick reversal its force would otherwise assist it).
+                let assisting = soil.dot(&direction);
+                if assisting > 0.0 {
+                    soil -= direction * assisting;
+                }
                 let mut full = self.arm.clone();
                 full.step(angle_ref, rate_ref, &torque_of(obstacle + soil), dt_s)?;
                 let along_full = tip_velocity_of(&full).dot(&direction);
