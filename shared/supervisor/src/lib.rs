@@ -9,9 +9,17 @@
 //! modulated cycles that way (DESIGN §9); in [`SupervisorMode::Enforce`] the first
 //! crossing is a halt.
 //!
-//! What it is not (yet): the heartbeat, staleness, invalid-data and joint-limit checks and
-//! the enable lease arrive with the supervisor process. It is never the only emergency
-//! stop: on a machine the hardware e-stop stays outside software.
+//! [`Supervisor`] holds every check of DESIGN §10 — that force check, critical processes
+//! dead or silent, stale state, invalid data, joint limits, stop requests — with the
+//! enable lease the sensor driver needs before it forwards any actuator command.
+//!
+//! What it is not: the process (which feeds it heartbeats, states and estimates from the
+//! bus and publishes its status and lease), nor the only emergency stop: on a machine the
+//! hardware e-stop stays outside software.
+
+mod supervisor;
+
+pub use supervisor::{JointRange, Supervisor, SupervisorConfig, SupervisorOutput};
 
 use exc_messages::{
     ForceEstimate, HaltReason, Header, Name, SupervisorMode, SupervisorState, SupervisorStatus,

@@ -1,0 +1,550 @@
+//! The whole supervisor as one component: every check of DESIGN §10 on the samples the
+//! process hands it, the latched halt, and the enable lease.
+
+use exc_messages::{
+    EnableLease, ForceEstimate, HaltReason, Header, Heartbeat, MachineState, Name, ProcessState,
+    SupervisorMode, SupervisorState, SupervisorStatus,
+};
+use serde::Deserialize;
+
+use crate::{ForceOverload, SupervisorError, Verdict, parse_mode};
+
+/// The supervisor's settings (the `[supervisor]` table of a process set's config).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// `enforce` (halts stop the machine) or `monitor` (halts are recorded only).
+    pub mode: String,
+    /// Estimated tip force above which it halts (N).
+    pub force_limit_n: f64,
+    /// Machine state older than this is stale (ns).
+    pub state_deadline_ns: u64,
+    /// A critical process whose last heartbeat is older than this is silent (ns).
+    pub heartbeat_deadline_ns: u64,
+    /// How long each enable lease is valid (ns, ≤ 10 ms: DESIGN §10).
+    pub lease_ns: u64,
+    /// Invalid machine state (validity flags down, NaN, out of range) tolerated this long
+    /// before it is a halt (ns; 0: the first invalid sample halts).
+    pub invalid_tolerance_ns: u64,
+    /// How far a measured joint may pass its limit before it is a halt (rad).
+    pub joint_limit_margin_rad: f64,
+    /// Processes whose death or silence halts (their heartbeat `source` names).
+    pub critical: Vec<String>,
+}
+
+/// Joint limits `[boom, arm, bucket]` (rad), from the machine parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointRange {
+    /// Lower limits.
+    pub min_rad: [f64; 3],
+    /// Upper limits.
+    pub max_rad: [f64; 3],
+}
+
+/// What the supervisor publishes after a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SupervisorOutput {
+    /// The status (state, latched reason, counts).
+    pub status: SupervisorStatus,
+    /// The lease: enabled until `valid_until_ns`, or an explicit stop.
+    pub lease: EnableLease,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Watched {
+    name: Name,
+    last_ns: Option<u64>,
+    state: ProcessState,
+    dead: bool,
+}
+
+/// Every check of DESIGN §10, latched, with the enable lease. No I/O, no clock: the
+/// process feeds it samples with the time they were received and ticks it at its rate.
+///
+/// * Halts on: estimated tip force over the limit (checked on every estimate), a critical
+///   process dead or silent past `heartbeat_deadline_ns`, machine state older than
+///   `state_deadline_ns`, invalid state for longer than `invalid_tolerance_ns`, a joint
+///   past its limit (+ margin), or a stop request.
+/// * Starts in `Starting`: no lease until every critical process has reported `Running`
+///   and a valid state has arrived; then `Enabled`. A halt latches (`Halted` in enforce
+///   mode) until [`Supervisor::reset`]; the first reason stays in the status.
+/// * In monitor mode halts are recorded (reason, time, count) and the lease continues.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    config: SupervisorConfig,
+    mode: SupervisorMode,
+    joints: JointRange,
+    force: ForceOverload,
+    watched: Vec<Watched>,
+    last_state_ns: Option<u64>,
+    invalid_since_ns: Option<u64>,
+    invalid_why: &'static str,
+    status: SupervisorStatus,
+    lease_seq: u64,
+}
+
+fn range_error(key: &'static str, value: f64, allowed: &'static str) -> SupervisorError {
+    SupervisorError::Range {
+        key,
+        value,
+        allowed,
+    }
+}
+
+impl Supervisor {
+    /// A supervisor with `config` for a machine whose joints range over `joints`.
+    pub fn new(config: SupervisorConfig, joints: JointRange) -> Result<Self, SupervisorError> {
+        let mode = parse_mode(&config.mode)?;
+        let force = ForceOverload::new(mode, config.force_limit_n)?;
+        if config.lease_ns == 0 || config.lease_ns > 10_000_000 {
+            return Err(range_error(
+                "supervisor.lease_ns",
+                config.lease_ns as f64,
+                "must be in (0, 10 ms] (DESIGN §10)",
+            ));
+        }
+        for (key, value) in [
+            ("supervisor.state_deadline_ns", config.state_deadline_ns),
+            (
+                "supervisor.heartbeat_deadline_ns",
+                config.heartbeat_deadline_ns,
+            ),
+        ] {
+            if value == 0 {
+                return Err(range_error(key, 0.0, "must be > 0"));
+            }
+        }
+        let margin = config.joint_limit_margin_rad;
+        if !(margin.is_finite() && (0.0..=0.5).contains(&margin)) {
+            return Err(range_error(
+                "supervisor.joint_limit_margin_rad",
+                margin,
+                "must be in [0, 0.5] rad",
+            ));
+        }
+        let watched = config
+            .critical
+            .iter()
+            .map(|name| Watched {
+                name: Name::new(name),
+                last_ns: None,
+                state: ProcessState::Starting,
+                dead: false,
+            })
+            .collect();
+        Ok(Self {
+            status: SupervisorStatus {
+                header: Header {
+                    source: Name::new("supervisor"),
+                    ..Default::default()
+                },
+                mode,
+                state: SupervisorState::Starting,
+                ..Default::default()
+            },
+            config,
+            mode,
+            joints,
+            force,
+            watched,
+            last_state_ns: None,
+            invalid_since_ns: None,
+            invalid_why: "",
+            lease_seq: 0,
+        })
+    }
+
+    /// The current status.
+    pub fn status(&self) -> &SupervisorStatus {
+        &self.status
+    }
+
+    /// A process's heartbeat, received at `now_ns`.
+    pub fn on_heartbeat(&mut self, heartbeat: &Heartbeat, now_ns: u64) {
+        if let Some(w) = self
+            .watched
+            .iter_mut()
+            .find(|w| w.name == heartbeat.header.source)
+        {
+            w.last_ns = Some(now_ns);
+            w.state = heartbeat.state;
+        }
+    }
+
+    /// A critical process found dead (its node listed as dead, or its pid gone).
+    pub fn on_process_dead(&mut self, name: &str, now_ns: u64) {
+        let name = Name::new(name);
+        if let Some(w) = self.watched.iter_mut().find(|w| w.name == name) {
+            w.dead = true;
+            self.trip(HaltReason::ProcessDead, name.as_str().to_owned(), now_ns);
+        }
+    }
+
+    /// A machine-state sample, received at `now_ns`.
+    pub fn on_state(&mut self, state: &MachineState, now_ns: u64) {
+        self.last_state_ns = Some(now_ns);
+        match self.invalid_reason(state) {
+            Some(why) => {
+                let since = *self.invalid_since_ns.get_or_insert(now_ns);
+                self.invalid_why = why;
+                if now_ns.saturating_sub(since) >= self.config.invalid_tolerance_ns {
+                    self.trip(HaltReason::InvalidData, why.to_owned(), now_ns);
+                }
+            }
+            None => self.invalid_since_ns = None,
+        }
+        let (lo, hi) = (self.joints.min_rad, self.joints.max_rad);
+        let margin = self.config.joint_limit_margin_rad;
+        for (j, name) in ["boom", "arm", "bucket"].into_iter().enumerate() {
+            let a = state.joint_angle_rad[j];
+            if a.is_finite() && (a < lo[j] - margin || a > hi[j] + margin) {
+                self.trip(HaltReason::JointLimit, format!("{name} {a:.3} rad"), now_ns);
+            }
+        }
+    }
+
+    /// A force estimate, received at `now_ns`: judged at once.
+    pub fn on_estimate(&mut self, estimate: &ForceEstimate, now_ns: u64) {
+        let before = self.force.status().would_halt_count;
+        self.force.check(estimate);
+        let f = self.force.status();
+        self.status.max_force_n = f.max_force_n;
+        if f.would_halt_count > before {
+            let detail = format!(
+                "{:.0} kN > {:.0} kN",
+                estimate.force_norm_n / 1e3,
+                self.force.limit_n() / 1e3
+            );
+            self.trip(HaltReason::ForceOverload, detail, now_ns);
+        }
+    }
+
+    /// An operator or tool asks for a stop.
+    pub fn request_stop(&mut self, detail: &str, now_ns: u64) {
+        self.trip(HaltReason::Requested, detail.to_owned(), now_ns);
+    }
+
+    /// Clears a latched halt (`exc reset`); counts and the force maximum are kept. The
+    /// supervisor goes back to `Starting` and re-enables once everything is fresh again.
+    pub fn reset(&mut self) {
+        let s = &mut self.status;
+        s.halt_reason = HaltReason::None;
+        s.halt_detail = Name::EMPTY;
+        s.halted_at_ns = 0;
+        s.state = SupervisorState::Starting;
+        self.force.reset();
+        self.invalid_since_ns = None;
+        for w in &mut self.watched {
+            w.dead = false;
+        }
+    }
+
+    /// Checks the deadlines at `now_ns` and issues this tick's status and lease.
+    pub fn tick(&mut self, now_ns: u64) -> SupervisorOutput {
+        let running = self.status.state != SupervisorState::Starting;
+        // Deadlines only bind once everything has shown up (a process still starting is
+        // not silent), but a process that was seen and then stopped is.
+        let silent: Option<String> = self.watched.iter().find_map(|w| match w.last_ns {
+            Some(last) if now_ns.saturating_sub(last) > self.config.heartbeat_deadline_ns => {
+                Some(w.name.as_str().to_owned())
+            }
+            None if running => Some(w.name.as_str().to_owned()),
+            _ => None,
+        });
+        if let Some(name) = silent {
+            self.trip(HaltReason::ProcessSilent, name, now_ns);
+        }
+        if let Some(last) = self.last_state_ns
+            && now_ns.saturating_sub(last) > self.config.state_deadline_ns
+        {
+            let age_ms = now_ns.saturating_sub(last) as f64 * 1e-6;
+            self.trip(
+                HaltReason::StaleState,
+                format!("{age_ms:.1} ms old"),
+                now_ns,
+            );
+        }
+        if self.status.state == SupervisorState::Starting
+            && self.status.halt_reason == HaltReason::None
+            && self.ready(now_ns)
+        {
+            self.status.state = SupervisorState::Enabled;
+        }
+        let enabled = match self.mode {
+            SupervisorMode::Enforce => self.status.state == SupervisorState::Enabled,
+            SupervisorMode::Monitor => {
+                self.status.state != SupervisorState::Starting || self.ready(now_ns)
+            }
+        };
+        self.lease_seq += 1;
+        self.status.header.seq = self.lease_seq;
+        self.status.header.stamp_ns = now_ns;
+        SupervisorOutput {
+            status: self.status,
+            lease: EnableLease {
+                header: Header {
+                    seq: self.lease_seq,
+                    stamp_ns: now_ns,
+                    source: Name::new("supervisor"),
+                },
+                valid_until_ns: if enabled {
+                    now_ns + self.config.lease_ns
+                } else {
+                    0
+                },
+                enabled,
+            },
+        }
+    }
+
+    /// Every critical process running and heard from in time, a fresh valid state.
+    fn ready(&self, now_ns: u64) -> bool {
+        let processes = self.watched.iter().all(|w| {
+            !w.dead
+                && w.state == ProcessState::Running
+                && w.last_ns
+                    .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.heartbeat_deadline_ns)
+        });
+        let state = self
+            .last_state_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_deadline_ns)
+            && self.invalid_since_ns.is_none();
+        processes && state
+    }
+
+    fn invalid_reason(&self, state: &MachineState) -> Option<&'static str> {
+        if !state.valid.joints {
+            return Some("joint sensors invalid");
+        }
+        if !state.valid.pressures {
+            return Some("pressure sensors invalid");
+        }
+        let values = state
+            .joint_angle_rad
+            .iter()
+            .chain(&state.joint_rate_rad_s)
+            .chain(&state.head_pressure_pa)
+            .chain(&state.rod_pressure_pa);
+        if values.into_iter().any(|v| !v.is_finite()) {
+            return Some("state not finite");
+        }
+        None
+    }
+
+    /// Latches the first halt; every trip is counted.
+    fn trip(&mut self, reason: HaltReason, detail: String, now_ns: u64) {
+        let s = &mut self.status;
+        if s.halt_reason == HaltReason::None {
+            s.halt_reason = reason;
+            s.halt_detail = Name::new(&detail);
+            s.halted_at_ns = now_ns;
+            s.would_halt_count += 1;
+            if self.mode == SupervisorMode::Enforce {
+                s.state = SupervisorState::Halted;
+            }
+        } else if self.mode == SupervisorMode::Monitor && reason != s.halt_reason {
+            s.would_halt_count += 1;
+        }
+    }
+
+    /// Whether enforce mode has halted.
+    pub fn verdict(&self) -> Verdict {
+        if self.status.state == SupervisorState::Halted {
+            Verdict::Halt
+        } else {
+            Verdict::Ok
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exc_messages::Validity;
+
+    const MS: u64 = 1_000_000;
+
+    fn config(mode: &str) -> SupervisorConfig {
+        SupervisorConfig {
+            mode: mode.into(),
+            force_limit_n: 300e3,
+            state_deadline_ns: 20 * MS,
+            heartbeat_deadline_ns: 200 * MS,
+            lease_ns: 10 * MS,
+            invalid_tolerance_ns: 5 * MS,
+            joint_limit_margin_rad: 0.05,
+            critical: vec!["controller".into(), "sensor-driver".into()],
+        }
+    }
+
+    fn joints() -> JointRange {
+        JointRange {
+            min_rad: [-0.75, -2.7, -2.2],
+            max_rad: [1.05, -0.55, 0.5],
+        }
+    }
+
+    fn heartbeat(name: &str, state: ProcessState) -> Heartbeat {
+        Heartbeat {
+            header: Header {
+                source: Name::new(name),
+                ..Default::default()
+            },
+            state,
+            ..Default::default()
+        }
+    }
+
+    fn state() -> MachineState {
+        MachineState {
+            joint_angle_rad: [0.3, -1.4, -0.5],
+            valid: Validity::ALL,
+            ..Default::default()
+        }
+    }
+
+    /// A supervisor that has seen everything and is enabled at t = 1 ms.
+    fn running(mode: &str) -> Supervisor {
+        let mut s = Supervisor::new(config(mode), joints()).unwrap();
+        assert!(!s.tick(0).lease.enabled, "no lease before the set is up");
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 0);
+        assert!(!s.tick(0).lease.enabled, "one critical process missing");
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 0);
+        s.on_state(&state(), MS);
+        let out = s.tick(MS);
+        assert_eq!(out.status.state, SupervisorState::Enabled);
+        assert!(out.lease.enabled && out.lease.valid_until_ns == 11 * MS);
+        s
+    }
+
+    #[test]
+    fn each_fault_halts_with_its_reason_and_latches() {
+        type Fault = fn(&mut Supervisor);
+        let cases: [(Fault, HaltReason, &str); 7] = [
+            (
+                |s| {
+                    let e = ForceEstimate {
+                        valid: true,
+                        force_norm_n: 310e3,
+                        ..Default::default()
+                    };
+                    s.on_estimate(&e, 2 * MS);
+                },
+                HaltReason::ForceOverload,
+                "310 kN",
+            ),
+            (
+                |s| s.on_process_dead("controller", 2 * MS),
+                HaltReason::ProcessDead,
+                "controller",
+            ),
+            (
+                |s| {
+                    s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 150 * MS);
+                    s.on_state(&state(), 199 * MS);
+                    s.tick(201 * MS);
+                },
+                HaltReason::ProcessSilent,
+                "sensor-driver",
+            ),
+            (
+                |s| {
+                    let _ = s.tick(22 * MS);
+                },
+                HaltReason::StaleState,
+                "ms old",
+            ),
+            (
+                |s| {
+                    let mut bad = state();
+                    bad.head_pressure_pa[0] = f64::NAN;
+                    s.on_state(&bad, 2 * MS);
+                    s.on_state(&bad, 7 * MS);
+                },
+                HaltReason::InvalidData,
+                "not finite",
+            ),
+            (
+                |s| {
+                    let mut far = state();
+                    far.joint_angle_rad[2] = 0.6;
+                    s.on_state(&far, 2 * MS);
+                },
+                HaltReason::JointLimit,
+                "bucket",
+            ),
+            (
+                |s| s.request_stop("exc stop", 2 * MS),
+                HaltReason::Requested,
+                "exc stop",
+            ),
+        ];
+        for (fault, reason, detail) in cases {
+            let mut s = running("enforce");
+            fault(&mut s);
+            let out = s.tick(s.status().halted_at_ns.max(2 * MS));
+            assert_eq!(out.status.halt_reason, reason);
+            assert_eq!(out.status.state, SupervisorState::Halted, "{reason:?}");
+            assert!(
+                out.status.halt_detail.as_str().contains(detail),
+                "{reason:?}: {}",
+                out.status.halt_detail.as_str()
+            );
+            assert!(
+                !out.lease.enabled && out.lease.valid_until_ns == 0,
+                "{reason:?}"
+            );
+            // Latched: everything fresh again does not re-enable, reset does.
+            s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 300 * MS);
+            s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 300 * MS);
+            s.on_state(&state(), 300 * MS);
+            assert!(!s.tick(300 * MS).lease.enabled, "{reason:?} latched");
+            s.reset();
+            if reason == HaltReason::ProcessDead {
+                s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 300 * MS);
+            }
+            assert!(s.tick(300 * MS).lease.enabled, "{reason:?} reset");
+        }
+    }
+
+    #[test]
+    fn short_invalid_spells_are_tolerated() {
+        let mut s = running("enforce");
+        let mut bad = state();
+        bad.valid.joints = false;
+        s.on_state(&bad, 2 * MS);
+        s.on_state(&bad, 5 * MS);
+        s.on_state(&state(), 6 * MS);
+        s.on_state(&bad, 7 * MS);
+        assert_eq!(s.tick(7 * MS).status.state, SupervisorState::Enabled);
+    }
+
+    #[test]
+    fn monitor_records_and_keeps_the_lease() {
+        let mut s = running("monitor");
+        let e = ForceEstimate {
+            valid: true,
+            force_norm_n: 400e3,
+            ..Default::default()
+        };
+        s.on_estimate(&e, 3 * MS);
+        let out = s.tick(3 * MS);
+        assert_eq!(out.status.halt_reason, HaltReason::ForceOverload);
+        assert_eq!(out.status.halted_at_ns, 3 * MS);
+        assert_eq!(out.status.state, SupervisorState::Enabled);
+        assert!(out.lease.enabled);
+        assert_eq!(out.status.max_force_n, 400e3);
+    }
+
+    #[test]
+    fn bad_settings_are_refused_naming_the_key() {
+        let mut c = config("enforce");
+        c.lease_ns = 50 * MS;
+        let e = Supervisor::new(c, joints()).unwrap_err().to_string();
+        assert!(e.contains("lease_ns"), "{e}");
+        let e = Supervisor::new(config("sometimes"), joints())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sometimes"), "{e}");
+    }
+}
