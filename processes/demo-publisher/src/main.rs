@@ -24,14 +24,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    exc_bus::logging::init();
-    match publish(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(error) => {
-            tracing::error!("{error:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exc_bus::logging::run_main(|| publish(&args))
 }
 
 fn publish(args: &Args) -> anyhow::Result<()> {

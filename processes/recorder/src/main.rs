@@ -36,14 +36,7 @@ const DISCOVERY_PERIOD: Duration = Duration::from_millis(200);
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    exc_bus::logging::init();
-    match record(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(error) => {
-            tracing::error!("{error:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exc_bus::logging::run_main(|| record(&args))
 }
 
 fn record(args: &Args) -> anyhow::Result<()> {

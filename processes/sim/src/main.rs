@@ -40,14 +40,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    exc_bus::logging::init();
-    match simulate(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(error) => {
-            tracing::error!("{error:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exc_bus::logging::run_main(|| simulate(&args))
 }
 
 fn simulate(args: &Args) -> anyhow::Result<()> {

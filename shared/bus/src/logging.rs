@@ -42,3 +42,18 @@ pub fn init() {
     set_logger(&BRIDGE);
     set_log_level_from_env_or(LogLevel::Warn);
 }
+
+/// A process's `main`: sets up logging, runs `body`, and turns its error into one log
+/// line (with the cause chain, `{:#}`) and exit code 1.
+pub fn run_main<E: std::fmt::Display>(
+    body: impl FnOnce() -> Result<(), E>,
+) -> std::process::ExitCode {
+    init();
+    match body() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            tracing::error!("{error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -14,8 +14,15 @@
 //!   [`MachineState`](exc_messages::MachineState): counters, checksums, freshness, ranges
 //!   and the IMU-to-joint conversion (the logic of the sensor-driver process).
 //!
-//! Not here: sockets, frame sources and candump replay (no I/O but reading the DBC
-//! file), and what a process does with invalid data (the supervisor decides that).
+//! * [`ActuatorWriter`] builds every `ActuatorCommand` frame: it follows the controller's
+//!   references only under a valid enable lease (DESIGN §10), else writes stop frames.
+//! * [`source`]: the [`FrameSource`] trait and its backends, [`CandumpReplay`] (candump
+//!   logs, parsed with the `socketcan` crate) and [`SocketCanSource`] (a Linux SocketCAN
+//!   interface).
+//!
+//! Not here: the iceoryx2 CAN channel of the simulator (this crate does not depend on
+//! the bus), clocks, and what a process does with invalid data (the supervisor decides
+//! that).
 //!
 //! ```
 //! use exc_can::{Dbc, CounterCheck, CounterStatus};
@@ -41,20 +48,30 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod actuator;
 mod counter;
 pub mod crc;
 mod dbc;
 mod error;
 pub mod excavator;
 mod signal;
+pub mod source;
 pub mod state;
 
+pub use actuator::{
+    ActuatorConfig, ActuatorError, ActuatorStats, ActuatorWriter, Decision, MAX_DEADLINE_NS,
+    StopReason,
+};
 pub use counter::{CounterCheck, CounterChecks, CounterStatus, ErrorWindow};
 pub use dbc::{
     CHECKSUM_SIGNAL, COUNTER_SIGNAL, Dbc, Decoded, MAX_SIGNALS, Message, MessageHandle, MessageKey,
 };
 pub use error::{CanError, DbcError};
 pub use signal::{ByteOrder, Signal};
+pub use source::{
+    Batch, CandumpReplay, FrameSource, ReplayConfig, ReplayStats, SocketCanSource, SocketStats,
+    SourceError,
+};
 pub use state::{
     ErrorWindowConfig, MessageClassConfig, RangeLimits, STATE_SOURCE, StateDecoder,
     StateDecoderConfig, StateDecoderError,

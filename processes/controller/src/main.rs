@@ -1,0 +1,149 @@
+//! The controller process (DESIGN §1): a thin shell around `exc_control::Controller`. It
+//! wakes on every machine-state sample, steps the controller, and publishes the joint
+//! command and the force estimate stamped with the state's time; it starts a cycle on
+//! each plan with a new cycle number (the planner re-offers its plan, and the last one is
+//! replayed to a controller that starts or restarts after it was sent).
+//!
+//! Event-driven: no period of its own. Its heartbeat carries the input deadline misses
+//! (no state within `--state-deadline-ms`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use exc_bus::{Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock, Replay};
+use exc_control::{ControlConfig, ControlMode, Controller};
+use exc_dmp::DmpConfig;
+use exc_messages::channels;
+use exc_modulator::ForcePattern;
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Mode {
+    /// Follow the plan without force feedback.
+    Nominal,
+    /// Bend the plan by the expert force pattern.
+    Modulated,
+}
+
+#[derive(Parser)]
+#[command(name = "exc-controller", about = "The 1 kHz controller as a process")]
+struct Args {
+    /// The configuration directory (control.toml, dmp.toml, excavator.toml, expert/).
+    #[arg(long, default_value = "config")]
+    config: PathBuf,
+    /// With or without force modulation.
+    #[arg(long, value_enum, default_value_t = Mode::Modulated)]
+    mode: Mode,
+    /// The soil preset whose pattern scale applies (`modulation.pattern_scale`).
+    #[arg(long, default_value = "clay")]
+    soil: String,
+    /// `realtime` or `lockstep` (heartbeats follow the state's stamps).
+    #[arg(long, default_value = "realtime")]
+    clock: ClockMode,
+    /// A state later than this counts as a missed input deadline.
+    #[arg(long, default_value_t = 5)]
+    state_deadline_ms: u64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exc_bus::logging::run_main(|| run(&args))
+}
+
+fn build(args: &Args) -> anyhow::Result<Controller> {
+    let dir = &args.config;
+    let control = ControlConfig::load(&dir.join("control.toml"))?;
+    let dmp = DmpConfig::load(&dir.join("dmp.toml"))?;
+    let pattern = ForcePattern::load(&dir.join(&control.modulation.pattern))?;
+    let params = exc_model::MachineParams::load(dir.join("excavator.toml"))?;
+    let model = exc_model::ExcavatorModel::new(&params)?;
+    let scale = control.pattern_scale(&args.soil)?;
+    let mode = match args.mode {
+        Mode::Nominal => ControlMode::Nominal,
+        Mode::Modulated => ControlMode::Modulated,
+    };
+    Ok(Controller::new(
+        &model, &control, dmp, pattern, scale, mode,
+    )?)
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let mut controller = build(args).context("cannot build the controller")?;
+    let bus = Bus::open("controller")?;
+    let states = bus.subscriber(&channels::MACHINE_STATE)?;
+    let plans = bus.subscriber_by_name::<exc_messages::NominalPlan>(
+        channels::NOMINAL_PLAN.name,
+        channels::NOMINAL_PLAN.rate_hz,
+        Replay::LastSecond,
+    )?;
+    let mut commands = bus.publisher(&channels::JOINT_COMMAND)?;
+    let mut estimates = bus.publisher(&channels::FORCE_ESTIMATE)?;
+
+    let realtime = RealtimeClock;
+    let lockstep = LockstepClock::new();
+    let clock: &dyn Clock = match args.clock {
+        ClockMode::Realtime => &realtime,
+        ClockMode::Lockstep => &lockstep,
+    };
+    let process = ProcessLoop::new(&bus, clock)?;
+    let on_state =
+        process.on_data_within(&states, Duration::from_millis(args.state_deadline_ms))?;
+    let on_plan = process.on_data(&plans)?;
+    tracing::info!(mode = ?args.mode, soil = %args.soil, "controlling");
+    let mut failure = None;
+    let mut last_hold = String::new();
+    process.run(|wake| {
+        let result = (|| -> anyhow::Result<()> {
+            if wake.is(&on_plan) {
+                while let Some(plan) = plans.receive()? {
+                    // The planner re-offers its plan until the next cycle's; the cycle in
+                    // progress is not restarted by its own plan.
+                    if controller.plan_cycle() == Some(plan.cycle) {
+                        continue;
+                    }
+                    match controller.set_plan(&plan) {
+                        Ok(()) => tracing::info!(cycle = plan.cycle, "plan accepted"),
+                        Err(e) => tracing::warn!(cycle = plan.cycle, "{e}"),
+                    }
+                }
+            }
+            if wake.is(&on_state) {
+                while let Some(state) = states.receive()? {
+                    let stamp_ns = state.header.stamp_ns;
+                    if args.clock == ClockMode::Lockstep {
+                        lockstep.advance_to(stamp_ns);
+                    }
+                    let out = controller.step(&state);
+                    // A hold says why, once per change of reason.
+                    let reason = out.command.hold_reason.as_str();
+                    if out.command.hold && reason != last_hold {
+                        tracing::warn!(reason, "holding");
+                    }
+                    last_hold.clear();
+                    if out.command.hold {
+                        last_hold.push_str(reason);
+                    }
+                    estimates.publish(out.estimate, stamp_ns)?;
+                    commands.publish(out.command, stamp_ns)?;
+                }
+            }
+            Ok(())
+        })();
+        Flow::stop_on_error(result, &mut failure)
+    })?;
+    match failure {
+        Some(error) => Err(error),
+        None => {
+            let stats = controller.stats();
+            tracing::info!(
+                steps = stats.steps,
+                holds = stats.holds,
+                "controller stopped"
+            );
+            Ok(())
+        }
+    }
+}

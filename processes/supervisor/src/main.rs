@@ -1,0 +1,156 @@
+//! The supervisor process (DESIGN §10): a thin shell around `exc_supervisor::Supervisor`.
+//! It feeds the component every heartbeat, machine state and force estimate with the
+//! wall-clock time it received them, checks every 100 ms that the critical processes'
+//! pids (from their heartbeats) still exist, and
+//! every millisecond publishes the enable lease (valid for `lease_ns`; the sensor driver
+//! forwards actuator commands only under a fresh one) and, every 10 ms and on each change,
+//! its status.
+//!
+//! Times are CLOCK_MONOTONIC in both run clocks: liveness is about the real processes.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+
+use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
+use exc_messages::{SupervisorState, channels};
+use exc_supervisor::{JointRange, Supervisor, SupervisorConfig, parse_mode};
+
+/// How often the critical processes' pids are checked.
+const NODE_CHECK: Duration = Duration::from_millis(100);
+
+#[derive(Parser)]
+#[command(name = "exc-supervisor", about = "The safety supervisor as a process")]
+struct Args {
+    /// The configuration directory (supervisor.toml, excavator.toml).
+    #[arg(long, default_value = "config")]
+    config: PathBuf,
+    /// Override the mode of supervisor.toml (`enforce` or `monitor`).
+    #[arg(long)]
+    mode: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exc_bus::logging::run_main(|| run(&args))
+}
+
+fn load(args: &Args) -> anyhow::Result<Supervisor> {
+    let path = args.config.join("supervisor.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let mut config: SupervisorConfig = toml::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.to_string().trim_end()))?;
+    if let Some(mode) = &args.mode {
+        parse_mode(mode)?;
+        config.mode = mode.clone();
+    }
+    let params = exc_model::MachineParams::load(args.config.join("excavator.toml"))?;
+    let limits = exc_model::JointLimits::from_params(&params);
+    let joints = JointRange {
+        min_rad: limits.min_rad.into(),
+        max_rad: limits.max_rad.into(),
+    };
+    Supervisor::new(config, joints).with_context(|| format!("{}", path.display()))
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let mut supervisor = load(args).context("cannot build the supervisor")?;
+    let critical: Vec<String> = {
+        let text = std::fs::read_to_string(args.config.join("supervisor.toml"))?;
+        let config: SupervisorConfig = toml::from_str(&text)?;
+        config.critical
+    };
+    let bus = Bus::open("supervisor")?;
+    let heartbeats = bus.subscriber(&channels::HEARTBEAT)?;
+    let states = bus.subscriber(&channels::MACHINE_STATE)?;
+    let estimates = bus.subscriber(&channels::FORCE_ESTIMATE)?;
+    let mut leases = bus.publisher(&channels::ENABLE_LEASE)?;
+    let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
+
+    let clock = RealtimeClock;
+    let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
+    let on_heartbeat = process.on_data(&heartbeats)?;
+    let on_state = process.on_data(&states)?;
+    let on_estimate = process.on_data(&estimates)?;
+    let node_check = process.every(NODE_CHECK)?;
+    // The pid each critical process last reported in its heartbeat.
+    let mut pids: Vec<Option<u32>> = vec![None; critical.len()];
+    let mut ticks = 0u64;
+    let mut last_state = SupervisorState::Starting;
+    let mut failure = None;
+    tracing::info!(critical = ?critical, "supervising");
+    process.run(|wake| {
+        let result = (|| -> anyhow::Result<()> {
+            let now = monotonic_ns();
+            if wake.is(&on_heartbeat) {
+                while let Some(h) = heartbeats.receive()? {
+                    if let Some(i) = critical.iter().position(|c| c == h.header.source.as_str()) {
+                        pids[i] = Some(h.pid);
+                    }
+                    supervisor.on_heartbeat(&h, now);
+                }
+            }
+            if wake.is(&on_state) {
+                while let Some(s) = states.receive()? {
+                    supervisor.on_state(&s, now);
+                }
+            }
+            if wake.is(&on_estimate) {
+                while let Some(e) = estimates.receive()? {
+                    supervisor.on_estimate(&e, now);
+                }
+            }
+            if wake.is(&node_check) {
+                // A critical process whose pid is gone has died, whatever its node left
+                // behind (node names are machine-wide; pids are not shared between sets).
+                for (name, pid) in critical.iter().zip(pids.iter_mut()) {
+                    if let Some(p) = *pid
+                        && !alive(p)
+                    {
+                        supervisor.on_process_dead(name, now);
+                        *pid = None;
+                    }
+                }
+            }
+            if wake.is_tick() {
+                let out = supervisor.tick(now);
+                leases.publish(out.lease, now)?;
+                ticks += 1;
+                if out.status.state != last_state || ticks.is_multiple_of(10) {
+                    if out.status.state == SupervisorState::Halted && last_state != out.status.state
+                    {
+                        tracing::warn!(
+                            reason = ?out.status.halt_reason,
+                            detail = out.status.halt_detail.as_str(),
+                            "halted"
+                        );
+                    } else if out.status.state != last_state {
+                        tracing::info!(state = ?out.status.state, "supervisor state");
+                    }
+                    last_state = out.status.state;
+                    statuses.publish(out.status, now)?;
+                }
+            }
+            Ok(())
+        })();
+        Flow::stop_on_error(result, &mut failure)
+    })?;
+    match failure {
+        Some(error) => Err(error),
+        None => Ok(()),
+    }
+}
+
+/// Whether a process with `pid` exists (signal 0 checks without sending anything).
+fn alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: kill with signal 0 only checks that the process exists and may be signalled.
+    let result = unsafe { libc::kill(pid, 0) };
+    result == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
