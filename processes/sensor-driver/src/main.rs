@@ -1,0 +1,309 @@
+//! The sensor driver process (DESIGN §1): a thin shell around `exc_can`'s `StateDecoder`
+//! and `ActuatorWriter`.
+//!
+//! * In: the machine's CAN frames from one of three sources — `sim` (the simulator's
+//!   shared-memory CAN channel), `candump:FILE` (a candump log replayed at 1 kHz) or
+//!   `socketcan:IFACE` (the real machine; this machine's kernel has no SocketCAN, so it
+//!   fails to open here, naming the interface).
+//! * Out: one checked `MachineState` per step of frames, stamped with the step's time.
+//! * Actuator frames: it is their only writer. Each joint command is answered with one
+//!   actuator frame, which follows the command only under a fresh enable lease from the
+//!   supervisor (and a fresh, finite, non-hold command); otherwise it is a stop frame. A
+//!   1 ms tick also sends a stop frame whenever no command came for longer than a command
+//!   stays fresh, so a dead controller leaves the machine stopped, not on its last
+//!   reference.
+//!
+//! Lease and command ages are measured on CLOCK_MONOTONIC at reception, in both run
+//! clocks; the frames sent to the simulator carry the stamp of the state they answer (the
+//! lockstep simulator steps on it).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use serde::Deserialize;
+
+use exc_bus::{
+    Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock, monotonic_ns,
+};
+use exc_can::{
+    ActuatorConfig, ActuatorWriter, Batch, CandumpReplay, Dbc, FrameSource, ReplayConfig,
+    SocketCanSource, StateDecoder, StateDecoderConfig,
+};
+use exc_messages::{CanFrameBatch, Header, JointCommand, MachineState, Name, channels};
+
+#[derive(Parser)]
+#[command(
+    name = "exc-sensor-driver",
+    about = "CAN frames to machine state; actuator frames under the lease"
+)]
+struct Args {
+    /// The configuration directory (sensor-driver.toml, the DBC).
+    #[arg(long, default_value = "config")]
+    config: PathBuf,
+    /// `sim`, `candump:FILE` or `socketcan:IFACE`.
+    #[arg(long, default_value = "sim")]
+    source: String,
+    /// `realtime` or `lockstep` (with the simulator).
+    #[arg(long, default_value = "realtime")]
+    clock: ClockMode,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DriverFile {
+    dbc: Option<String>,
+    #[serde(default)]
+    decoder: StateDecoderConfig,
+    #[serde(default)]
+    actuator: ActuatorConfig,
+}
+
+/// The frame backends other than the simulator's channel.
+enum Hardware {
+    /// A candump log, replayed at 1 kHz.
+    Replay(Box<CandumpReplay<std::io::BufReader<std::fs::File>>>),
+    /// The machine's bus.
+    Socket(SocketCanSource),
+}
+
+impl Hardware {
+    fn source(&mut self) -> &mut dyn FrameSource {
+        match self {
+            Hardware::Replay(replay) => replay.as_mut(),
+            Hardware::Socket(socket) => socket,
+        }
+    }
+}
+
+enum Source {
+    Sim,
+    Candump(PathBuf),
+    SocketCan(String),
+}
+
+fn parse_source(text: &str) -> anyhow::Result<Source> {
+    match text.split_once(':') {
+        None if text == "sim" => Ok(Source::Sim),
+        Some(("candump", path)) if !path.is_empty() => Ok(Source::Candump(PathBuf::from(path))),
+        Some(("socketcan", iface)) if !iface.is_empty() => Ok(Source::SocketCan(iface.into())),
+        _ => anyhow::bail!("--source {text}: expected sim, candump:FILE or socketcan:IFACE"),
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exc_bus::logging::run_main(|| drive(&args))
+}
+
+struct Parts {
+    dbc: Dbc,
+    decoder: StateDecoder,
+    writer: ActuatorWriter,
+}
+
+fn load(args: &Args) -> anyhow::Result<Parts> {
+    let path = args.config.join("sensor-driver.toml");
+    let file: DriverFile = match std::fs::read_to_string(&path) {
+        Ok(text) => toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.to_string().trim_end()))?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => DriverFile::default(),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let dbc_path = args
+        .config
+        .join(file.dbc.as_deref().unwrap_or("excavator.dbc"));
+    let dbc = Dbc::load(&dbc_path)?;
+    let decoder = StateDecoder::new(&dbc, file.decoder)
+        .with_context(|| format!("{}: [decoder]", path.display()))?;
+    let writer = ActuatorWriter::new(&dbc, file.actuator)
+        .with_context(|| format!("{}: [actuator]", path.display()))?;
+    Ok(Parts {
+        dbc,
+        decoder,
+        writer,
+    })
+}
+
+fn drive(args: &Args) -> anyhow::Result<()> {
+    let source = parse_source(&args.source)?;
+    let Parts {
+        dbc: _dbc,
+        mut decoder,
+        mut writer,
+    } = load(args).context("cannot build the sensor driver")?;
+    // Open the hardware before the bus: a missing interface is the first error reported.
+    let mut hardware: Option<Hardware> = match &source {
+        Source::Sim => None,
+        Source::Candump(path) => Some(Hardware::Replay(Box::new(CandumpReplay::open(
+            path,
+            ReplayConfig::default(),
+        )?))),
+        Source::SocketCan(iface) => Some(Hardware::Socket(SocketCanSource::open(iface)?)),
+    };
+    let bus = Bus::open("sensor-driver")?;
+    let mut states = bus.publisher(&channels::MACHINE_STATE)?;
+    let mut to_machine = bus.publisher(&channels::CAN_TO_MACHINE)?;
+    let from_machine = bus.subscriber(&channels::CAN_FROM_MACHINE)?;
+    let commands = bus.subscriber(&channels::JOINT_COMMAND)?;
+    let leases = bus.subscriber(&channels::ENABLE_LEASE)?;
+
+    let realtime = RealtimeClock;
+    let lockstep = LockstepClock::new();
+    let clock: &dyn Clock = match args.clock {
+        ClockMode::Realtime => &realtime,
+        ClockMode::Lockstep => &lockstep,
+    };
+    let process = ProcessLoop::new(&bus, clock)?.with_period(Duration::from_millis(1))?;
+    let silence_ns = writer.config().command_max_age_ns;
+    let on_frames = process.on_data(&from_machine)?;
+    let on_command = process.on_data(&commands)?;
+    let on_lease = process.on_data(&leases)?;
+    tracing::info!(source = %args.source, clock = ?args.clock, "driving");
+
+    let mut seq = 0u64;
+    let mut last_state_stamp = 0u64;
+    let mut last_command_ns = monotonic_ns();
+    let mut frames = Vec::new();
+    let mut failure = None;
+    let mut ended = false;
+    process.run(|wake| {
+        let result = (|| -> anyhow::Result<()> {
+            let mut publish_state =
+                |batch: &CanFrameBatch, stamp_ns: u64| -> anyhow::Result<MachineState> {
+                    let state = decoder.decode(batch, stamp_ns, seq);
+                    seq += 1;
+                    states.publish(state, stamp_ns)?;
+                    Ok(state)
+                };
+            if wake.is(&on_lease) {
+                while let Some(lease) = leases.receive()? {
+                    writer.set_lease(&lease, monotonic_ns());
+                }
+            }
+            if wake.is(&on_frames) {
+                while let Some(batch) = from_machine.receive()? {
+                    let stamp_ns = batch.header.stamp_ns;
+                    if args.clock == ClockMode::Lockstep {
+                        lockstep.advance_to(stamp_ns);
+                    }
+                    let state = publish_state(&batch, stamp_ns)?;
+                    if state.valid.joints {
+                        writer.set_measured(state.joint_angle_rad);
+                    }
+                    last_state_stamp = stamp_ns;
+                }
+            }
+            if wake.is(&on_command) {
+                while let Some(command) = commands.receive()? {
+                    let now = monotonic_ns();
+                    // Ages on the driver's clock (see the module docs).
+                    let received = JointCommand {
+                        header: Header {
+                            stamp_ns: now,
+                            ..command.header
+                        },
+                        ..command
+                    };
+                    writer.set_command(&received, now);
+                    send(
+                        &mut writer,
+                        &mut to_machine,
+                        &mut hardware,
+                        command.header.stamp_ns,
+                    )?;
+                    last_command_ns = now;
+                }
+            }
+            if wake.is_tick() {
+                if let Some(source) = hardware.as_mut() {
+                    match source.source().next_batch(&mut frames)? {
+                        Batch::Ended => {
+                            ended = true;
+                            return Ok(());
+                        }
+                        Batch::Frames { .. } => {
+                            let mut batch = CanFrameBatch::default();
+                            for frame in &frames {
+                                if batch.frames.push(*frame).is_err() {
+                                    tracing::warn!(
+                                        "more frames in one step than a batch holds; rest dropped"
+                                    );
+                                    break;
+                                }
+                            }
+                            let stamp_ns = monotonic_ns();
+                            let state = publish_state(&batch, stamp_ns)?;
+                            if state.valid.joints {
+                                writer.set_measured(state.joint_angle_rad);
+                            }
+                            last_state_stamp = stamp_ns;
+                        }
+                    }
+                }
+                // No command for longer than a command stays fresh: the machine gets stop
+                // frames, not silence (in lockstep too: the exchange takes microseconds,
+                // so this silence means the controller is gone).
+                if monotonic_ns().saturating_sub(last_command_ns) > silence_ns {
+                    send(
+                        &mut writer,
+                        &mut to_machine,
+                        &mut hardware,
+                        last_state_stamp,
+                    )?;
+                }
+            }
+            Ok(())
+        })();
+        if ended {
+            return Flow::Stop;
+        }
+        Flow::stop_on_error(result, &mut failure)
+    })?;
+    let stats = writer.stats();
+    tracing::info!(
+        states = seq,
+        followed = stats.followed,
+        stopped = stats.stopped_total(),
+        can_errors = ?decoder.can_errors(),
+        "sensor driver stopped"
+    );
+    match failure {
+        Some(error) => Err(error),
+        None => Ok(()),
+    }
+}
+
+/// One actuator frame as the writer decides it, to the simulator's channel (stamped with
+/// the state it answers) or the hardware.
+fn send(
+    writer: &mut ActuatorWriter,
+    to_machine: &mut exc_bus::Publisher<CanFrameBatch>,
+    hardware: &mut Option<Hardware>,
+    stamp_ns: u64,
+) -> anyhow::Result<()> {
+    let (frame, _decision) = writer.frame(monotonic_ns());
+    match hardware {
+        None => {
+            let mut batch = CanFrameBatch {
+                header: Header {
+                    stamp_ns,
+                    source: Name::new("sensor-driver"),
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            batch
+                .frames
+                .push(frame)
+                .map_err(|e| anyhow::anyhow!("actuator batch: {e}"))?;
+            to_machine.publish(batch, stamp_ns)?;
+        }
+        Some(Hardware::Socket(socket)) => socket.send(&frame)?,
+        // A replay has no machine to command.
+        Some(Hardware::Replay(_)) => {}
+    }
+    Ok(())
+}
