@@ -51,6 +51,7 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut start_x = None;
     let mut steps = 0u64;
+    let mut first_step: Option<(u64, Instant)> = None;
     loop {
         assert!(
             Instant::now() < deadline,
@@ -59,6 +60,7 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
         let mut moved = false;
         while let Some(t) = truth.receive().unwrap() {
             steps = t.step;
+            first_step.get_or_insert((t.step, Instant::now()));
             let x0 = *start_x.get_or_insert(t.tip.x_m);
             moved |= x0 - t.tip.x_m > 1.0;
         }
@@ -69,7 +71,9 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
     }
     let status = statuses.latest().unwrap().unwrap();
     assert_eq!(status.state, SupervisorState::Enabled);
-    println!("dug 1 m in {steps} lockstep steps");
+    let (step0, t0) = first_step.unwrap();
+    let speed = (steps - step0) as f64 * 1e-3 / t0.elapsed().as_secs_f64();
+    println!("dug 1 m in {steps} lockstep steps, {speed:.1}x real time across five processes");
 
     // Kill the controller: the supervisor halts (silent or dead), the lease stops, and the
     // driver's frames say stop.
