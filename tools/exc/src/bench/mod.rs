@@ -1,6 +1,7 @@
 //! `exc bench`: measured performance, in the JSON shape of DESIGN §14.
 
 mod ipc;
+mod round_trip;
 mod sim;
 mod step;
 
@@ -14,6 +15,9 @@ pub enum Part {
     Ipc,
     /// Wall time of one headless 6.5 s digging cycle, with the arm alone as baseline.
     Sim,
+    /// State published → joint command received, across processes at 1 kHz (a controller
+    /// process does the real work).
+    Loop,
     /// The controller's 1 kHz step on a real cycle's states, the observer alone as baseline.
     Step,
 }
@@ -55,7 +59,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     let parts = match args.part {
         Some(part) => vec![part],
-        None => vec![Part::Ipc, Part::Step, Part::Sim],
+        None => vec![Part::Ipc, Part::Loop, Part::Step, Part::Sim],
     };
     let mut report = serde_json::Map::new();
     for part in parts {
@@ -66,6 +70,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                     ipc::print_table(&ipc);
                 }
                 report.insert("ipc".into(), serde_json::to_value(&ipc)?);
+            }
+            Part::Loop => {
+                let round_trip = round_trip::run(args.seconds)?;
+                if !args.json {
+                    round_trip::print(&round_trip);
+                }
+                report.insert("loop".into(), serde_json::to_value(round_trip)?);
             }
             Part::Step => {
                 let step = step::run(args.seconds)?;
