@@ -204,3 +204,76 @@ fn the_driver_replays_a_candump_log_into_machine_state() {
         );
     }
 }
+
+/// Runs the lockstep set with `sim_sets` given to the simulator and returns the halt.
+fn halt_with_sim_fault(name: &str, sim_sets: &[&str]) -> (exc_messages::SupervisorStatus, f64) {
+    let prefix = unique_prefix(name);
+    let config = workspace().join("config");
+    let config = config.to_str().unwrap();
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
+    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
+    let mut sim_args = vec!["--config", config, "--clock", "lockstep"];
+    for set in sim_sets {
+        sim_args.extend(["--set", set]);
+    }
+    let _procs = [
+        Proc::start(&binary("exc-supervisor"), &["--config", config], &prefix),
+        Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
+        Proc::start(
+            &binary("exc-controller"),
+            &["--config", config, "--clock", "lockstep"],
+            &prefix,
+        ),
+        Proc::start(
+            &binary("exc-sensor-driver"),
+            &["--config", config, "--clock", "lockstep"],
+            &prefix,
+        ),
+        Proc::start(&binary("exc-sim"), &sim_args, &prefix),
+    ];
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut machine_s = 0.0;
+    let halted = loop {
+        assert!(Instant::now() < deadline, "{name}: no halt");
+        while let Some(t) = truth.receive().unwrap() {
+            machine_s = t.header.stamp_ns as f64 * 1e-9;
+        }
+        if let Some(s) = statuses.latest().unwrap()
+            && s.state == SupervisorState::Halted
+        {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    std::thread::sleep(Duration::from_millis(50));
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
+    let batch = to_machine.latest().unwrap().expect("frames after the halt");
+    let decoded = dbc.decode(&batch.frames.as_slice()[0]).unwrap();
+    let enable = decoded.get(excavator::signal::ENABLE).unwrap();
+    assert!(!excavator::is_enabled(enable), "{name}: enable = {enable}");
+    println!(
+        "{name}: {:?} ({}), machine time ≈ {machine_s:.3} s at the halt",
+        halted.halt_reason,
+        halted.halt_detail.as_str()
+    );
+    (halted, machine_s)
+}
+
+#[test]
+fn corrupt_pressure_checksums_halt_as_invalid_data() {
+    let (status, _) = halt_with_sim_fault("set-checksum", &["faults.checksum_from_s=0.5"]);
+    assert_eq!(status.halt_reason, HaltReason::InvalidData);
+    assert!(
+        status.halt_detail.as_str().contains("pressure"),
+        "{}",
+        status.halt_detail.as_str()
+    );
+}
+
+#[test]
+fn silent_sensors_halt_as_invalid_data() {
+    let (status, _) = halt_with_sim_fault("set-silence", &["faults.silence_from_s=0.5"]);
+    assert_eq!(status.halt_reason, HaltReason::InvalidData);
+}

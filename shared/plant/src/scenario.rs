@@ -376,6 +376,18 @@ pub struct Scenario {
     pub planner: PlannerSpec,
     /// The supervisor's force-overload check.
     pub supervisor: SupervisorSpec,
+    /// Faults the simulator injects into what it sends (fault-injection tests).
+    pub faults: FaultSpec,
+}
+
+/// Faults injected into the simulator's sensor frames from a time on (negative: never).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    /// From this machine time (s), every pressure frame's checksum byte is inverted.
+    pub checksum_from_s: f64,
+    /// From this machine time (s), no sensor frames are sent at all.
+    pub silence_from_s: f64,
 }
 
 /// Which soil preset of `config/soil.toml`.
@@ -538,6 +550,10 @@ impl Default for Scenario {
                 mode: "monitor".into(),
                 force_limit_n: 300e3,
             },
+            faults: FaultSpec {
+                checksum_from_s: -1.0,
+                silence_from_s: -1.0,
+            },
         }
     }
 }
@@ -650,6 +666,9 @@ impl Scenario {
             "Pa",
         )?;
         check_range("sensors.gnss_noise_m", s.gnss_noise_m, 0.0, 10.0, "m")?;
+        let f = &self.faults;
+        check_range("faults.checksum_from_s", f.checksum_from_s, -1.0, 1e6, "s")?;
+        check_range("faults.silence_from_s", f.silence_from_s, -1.0, 1e6, "s")?;
         check_range("sensors.lidar_noise_m", s.lidar_noise_m, 0.0, 1.0, "m")?;
         check_range("sensors.lidar_range_m", s.lidar_range_m, 1.0, 200.0, "m")?;
         check_range(

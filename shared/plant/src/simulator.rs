@@ -112,6 +112,7 @@ pub struct Simulator {
     enabled: bool,
     lidar_on: bool,
     soil_density_kg_per_m3: f64,
+    faults: crate::scenario::FaultSpec,
     last: SimOutput,
 }
 
@@ -149,6 +150,7 @@ impl Simulator {
             enabled: false,
             lidar_on: true,
             soil_density_kg_per_m3: config.soil.density_kg_per_m3,
+            faults: config.scenario.faults.clone(),
             last: SimOutput {
                 frames: CanFrameBatch::default(),
                 truth: SimGroundTruth::default(),
@@ -249,6 +251,24 @@ impl Simulator {
         Ok(&self.last)
     }
 
+    /// The scenario's injected faults (`faults.*`), on this step's sensor frames.
+    fn inject_faults(&self, frames: &mut CanFrameBatch, time_s: f64) {
+        let f = &self.faults;
+        if f.silence_from_s >= 0.0 && time_s >= f.silence_from_s {
+            frames.frames.clear();
+            return;
+        }
+        if f.checksum_from_s >= 0.0 && time_s >= f.checksum_from_s {
+            for frame in frames.frames.as_mut_slice() {
+                if let Some((_, message)) = self.dbc.find_id(frame.id, frame.extended)
+                    && excavator::PRESSURES.contains(&message.name())
+                {
+                    frame.data[message.checksum_byte()] ^= 0xFF;
+                }
+            }
+        }
+    }
+
     fn observe(&mut self) -> Result<SimOutput, PlantError> {
         let truth = *self.plant.truth();
         let header = Header {
@@ -274,6 +294,7 @@ impl Simulator {
             PlantError::Diverged(format!("sensor encoding at step {}: {e}", self.step))
         })?;
         frames.header = header;
+        self.inject_faults(&mut frames, truth.time_s);
         let ground = SimGroundTruth {
             header,
             step: self.step,
