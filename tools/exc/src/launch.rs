@@ -239,9 +239,22 @@ struct Running {
     failed: bool,
 }
 
+/// Where the status lines go: stdout for `exc launch` (they are its output), stderr for
+/// commands whose stdout carries results (`exc run`).
+static STATUS_TO_STDERR: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Sends the set's status lines to stderr from now on.
+pub fn status_to_stderr() {
+    STATUS_TO_STDERR.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
 fn status_line(set: &str, name: &str, what: &str) {
-    println!("[{set}] {name}: {what}");
-    let _ = std::io::stdout().flush();
+    if STATUS_TO_STDERR.load(std::sync::atomic::Ordering::Relaxed) {
+        eprintln!("[{set}] {name}: {what}");
+    } else {
+        println!("[{set}] {name}: {what}");
+        let _ = std::io::stdout().flush();
+    }
 }
 
 /// Copies a child's output to ours, one line at a time, prefixed with its name.
@@ -339,6 +352,35 @@ fn supervise(
     heartbeats: &exc_bus::Subscriber<exc_messages::Heartbeat>,
     seconds: Option<f64>,
 ) -> anyhow::Result<ExitCode> {
+    supervise_with(set, prefix, heartbeats, seconds, &mut || Ok(None))
+}
+
+impl ProcessSet {
+    /// Adapts the set before it starts: `edit(binary file name, args)` may change a
+    /// process's arguments; it returns false to leave the process out.
+    pub fn adapt(&mut self, mut edit: impl FnMut(&str, &mut Vec<String>) -> bool) {
+        self.processes.retain_mut(|p| {
+            let binary = p
+                .path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            edit(&binary, &mut p.spec.args)
+        });
+    }
+}
+
+/// Starts the set in order, supervises it like [`main`] and also calls `watch` every
+/// poll: `Some(code)` stops the set in order and returns that code (unless a critical
+/// process failed first, which returns failure).
+pub fn supervise_with(
+    set: &ProcessSet,
+    prefix: &str,
+    heartbeats: &exc_bus::Subscriber<exc_messages::Heartbeat>,
+    seconds: Option<f64>,
+    watch: &mut dyn FnMut() -> anyhow::Result<Option<ExitCode>>,
+) -> anyhow::Result<ExitCode> {
+    let mut watched_exit = None;
     let name = set.name.as_str();
     let mut running: Vec<Running> = Vec::new();
     let mut critical_failure = false;
@@ -458,6 +500,10 @@ fn supervise(
         }
         // Heartbeats are not needed here; keep the queue from filling.
         while heartbeats.receive()?.is_some() {}
+        if let Some(code) = watch()? {
+            watched_exit = Some(code);
+            break;
+        }
         std::thread::sleep(POLL);
     }
 
@@ -470,7 +516,7 @@ fn supervise(
         .map(|(p, _)| p.spec.name.as_str())
         .collect();
     if failed.is_empty() && !critical_failure {
-        Ok(ExitCode::SUCCESS)
+        Ok(watched_exit.unwrap_or(ExitCode::SUCCESS))
     } else {
         status_line(
             name,

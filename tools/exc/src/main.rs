@@ -7,6 +7,7 @@
 mod bench;
 mod launch;
 mod recover;
+mod run;
 mod sim;
 mod topics;
 
@@ -30,6 +31,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: the process set digs on the simulator; one result line per cycle.
+    Run(run::Args),
     /// Start a process set, supervise it, stop it cleanly on Ctrl-C/SIGTERM.
     Launch(launch::Args),
     /// List live services with publisher/subscriber counts and message rates.
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var(exc_messages::channels::PREFIX_ENV, prefix) };
     }
     let result = match cli.command {
+        Command::Run(args) => run::main(args),
         Command::Launch(args) => launch::main(args),
         Command::Topics(args) => topics::main(args),
         Command::Recover(args) => recover::main(args),
