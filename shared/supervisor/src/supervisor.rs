@@ -159,8 +159,17 @@ impl Supervisor {
         &self.status
     }
 
-    /// A process's heartbeat, received at `now_ns`.
+    /// A process's heartbeat, received at `now_ns`. A process that reports `Stopping` is
+    /// leaving the set (an orderly stop, or its loop ended on an error): the machine must
+    /// stop, and the status says who started it (`Requested`, "<name> stopping") rather
+    /// than the stale state that follows.
     pub fn on_heartbeat(&mut self, heartbeat: &Heartbeat, now_ns: u64) {
+        if heartbeat.state == ProcessState::Stopping
+            && self.status.state != SupervisorState::Starting
+        {
+            let who = heartbeat.header.source.as_str().to_owned();
+            self.trip(HaltReason::Requested, format!("{who} stopping"), now_ns);
+        }
         if let Some(w) = self
             .watched
             .iter_mut()
@@ -505,6 +514,16 @@ mod tests {
             }
             assert!(s.tick(300 * MS).lease.enabled, "{reason:?} reset");
         }
+    }
+
+    #[test]
+    fn a_process_stopping_stops_the_machine_and_says_who() {
+        let mut s = running("enforce");
+        s.on_heartbeat(&heartbeat("sim", ProcessState::Stopping), 2 * MS);
+        let out = s.tick(30 * MS);
+        assert_eq!(out.status.halt_reason, HaltReason::Requested);
+        assert_eq!(out.status.halt_detail.as_str(), "sim stopping");
+        assert!(!out.lease.enabled);
     }
 
     #[test]
