@@ -277,3 +277,92 @@ fn silent_sensors_halt_as_invalid_data() {
     let (status, _) = halt_with_sim_fault("set-silence", &["faults.silence_from_s=0.5"]);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
 }
+
+/// Starts the lockstep set, lets it dig, SIGKILLs `victim`, and returns the halt and the
+/// detection time.
+fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64) {
+    let prefix = unique_prefix(&format!("kill-{victim}"));
+    let config = workspace().join("config");
+    let config = config.to_str().unwrap();
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
+    let lockstep = ["--config", config, "--clock", "lockstep"];
+    let procs = [
+        (
+            "supervisor",
+            Proc::start(&binary("exc-supervisor"), &["--config", config], &prefix),
+        ),
+        (
+            "planner",
+            Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
+        ),
+        (
+            "controller",
+            Proc::start(&binary("exc-controller"), &lockstep, &prefix),
+        ),
+        (
+            "sensor-driver",
+            Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
+        ),
+        ("sim", Proc::start(&binary("exc-sim"), &lockstep, &prefix)),
+    ];
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut step = 0;
+    while step < 500 {
+        assert!(Instant::now() < deadline, "{victim}: the set did not run");
+        while let Some(t) = truth.receive().unwrap() {
+            step = t.step;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (_, proc) = procs.iter().find(|(n, _)| *n == victim).unwrap();
+    let killed = Instant::now();
+    proc.signal(libc::SIGKILL);
+    let halted = loop {
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "{victim}: no halt"
+        );
+        if let Some(s) = statuses.latest().unwrap()
+            && s.state == SupervisorState::Halted
+        {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let detected = killed.elapsed();
+    // Safe state: the machine no longer follows — in lockstep it is not stepped on.
+    std::thread::sleep(Duration::from_millis(100));
+    while let Some(t) = truth.receive().unwrap() {
+        step = t.step;
+    }
+    println!(
+        "kill -9 {victim}: {:?} ({}) after {:.0} ms, machine at step {step}",
+        halted.halt_reason,
+        halted.halt_detail.as_str(),
+        detected.as_secs_f64() * 1e3
+    );
+    (halted, detected, step)
+}
+
+#[test]
+fn killing_the_planner_or_the_driver_halts_the_set() {
+    let (status, detected, _) = kill_and_halt("planner");
+    assert_eq!(status.halt_reason, HaltReason::ProcessDead);
+    assert_eq!(status.halt_detail.as_str(), "planner");
+    // The pid check runs every 100 ms.
+    assert!(detected < Duration::from_millis(500), "{detected:?}");
+    // Without the driver the state stream stops: the 20 ms stale-state deadline usually
+    // fires before the next pid check.
+    let (status, detected, _) = kill_and_halt("sensor-driver");
+    assert!(
+        matches!(
+            status.halt_reason,
+            HaltReason::StaleState | HaltReason::ProcessDead
+        ),
+        "{:?}",
+        status.halt_reason
+    );
+    assert!(detected < Duration::from_millis(500), "{detected:?}");
+}
