@@ -99,7 +99,6 @@ fn main() -> ExitCode {
 }
 
 struct Parts {
-    dbc: Dbc,
     decoder: StateDecoder,
     writer: ActuatorWriter,
 }
@@ -120,17 +119,12 @@ fn load(args: &Args) -> anyhow::Result<Parts> {
         .with_context(|| format!("{}: [decoder]", path.display()))?;
     let writer = ActuatorWriter::new(&dbc, file.actuator)
         .with_context(|| format!("{}: [actuator]", path.display()))?;
-    Ok(Parts {
-        dbc,
-        decoder,
-        writer,
-    })
+    Ok(Parts { decoder, writer })
 }
 
 fn drive(args: &Args) -> anyhow::Result<()> {
     let source = parse_source(&args.source)?;
     let Parts {
-        dbc: _dbc,
         mut decoder,
         mut writer,
     } = load(args).context("cannot build the sensor driver")?;

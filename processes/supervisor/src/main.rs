@@ -59,11 +59,7 @@ fn load(args: &Args) -> anyhow::Result<Supervisor> {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let mut supervisor = load(args).context("cannot build the supervisor")?;
-    let critical: Vec<String> = {
-        let text = std::fs::read_to_string(args.config.join("supervisor.toml"))?;
-        let config: SupervisorConfig = toml::from_str(&text)?;
-        config.critical
-    };
+    let critical = supervisor.config().critical.clone();
     let bus = Bus::open("supervisor")?;
     let heartbeats = bus.subscriber(&channels::HEARTBEAT)?;
     let states = bus.subscriber(&channels::MACHINE_STATE)?;

@@ -241,7 +241,7 @@ pub fn run_cycle(
     let (mut peak_external, mut peak_estimate) = (0.0f64, 0.0f64);
     let mut commands = CanFrameBatch::default();
     for k in 0..max_steps {
-        let output = sim.output().clone();
+        let output = sim.output();
         let stamp_ns = sim.stamp_ns();
         let state = decoder.decode(&output.frames, stamp_ns, k as u64);
         let control = controller.step(&state);
@@ -286,14 +286,15 @@ pub fn run_cycle(
             .frames
             .push(frame)
             .map_err(|e| HeadlessError::Config(format!("command batch: {e}")))?;
-        sim.apply_commands(&commands);
+        // The view borrows this step's output; the commands reach the machine after it.
         observe(&StepView {
-            sim: &output,
+            sim: output,
             state: &state,
             control: &control,
             commands: &commands,
             supervisor: supervisor.status(),
         });
+        sim.apply_commands(&commands);
         sim.step()?;
 
         let weighed = meter.after_step(&sim);

@@ -419,6 +419,14 @@ pub struct TerrainSpec {
     pub roughness_m: f64,
 }
 
+impl TerrainSpec {
+    /// Height of the undug ground at `x_m`: flat, then the slope beyond `slope_start_x_m`
+    /// (the profile `Terrain::sloped` builds, without roughness).
+    pub fn ground_z_at_m(&self, x_m: f64) -> f64 {
+        self.ground_z_m + (x_m - self.slope_start_x_m).max(0.0) * self.slope_deg.to_radians().tan()
+    }
+}
+
 /// A buried obstacle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

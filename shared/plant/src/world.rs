@@ -58,7 +58,8 @@ pub struct EpisodeCounter {
 }
 
 impl EpisodeCounter {
-    fn update(&mut self, condition: bool, dt_s: f64) {
+    /// Takes one step of `dt_s` with the condition on or off.
+    pub fn update(&mut self, condition: bool, dt_s: f64) {
         if condition {
             self.active_s += dt_s;
             if !self.counted && self.active_s >= EVENT_MIN_S {

@@ -154,6 +154,11 @@ impl Supervisor {
         })
     }
 
+    /// The configuration it runs with.
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.config
+    }
+
     /// The current status.
     pub fn status(&self) -> &SupervisorStatus {
         &self.status

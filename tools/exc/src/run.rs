@@ -5,8 +5,8 @@
 //! service prefix, with the run's `--scenario`, `--clock` and `--record` given to the
 //! processes that take them. The cycle's numbers come from the channels, as a log reader
 //! would compute them: payload when the tip is first 0.5 m above the original ground after
-//! touching the soil, peak contact force, lift / drag / stall episodes (≥ 20 ms, as the
-//! plant counts them), depth below the original ground, the estimate against the pattern
+//! touching the soil, peak contact force, lift / drag / stall episodes (counted by the
+//! plant's own `EpisodeCounter`), depth below the original ground, the estimate against the pattern
 //! and against the truth. The run exits 0 when every cycle finished, 1 with the reason when
 //! the supervisor halted, 2 on bad input.
 
@@ -21,7 +21,7 @@ use serde_json::json;
 use exc_bus::{Bus, ClockMode, ServicePrefix};
 use exc_messages::{HaltReason, SupervisorState, channels};
 use exc_plant::scenario::Scenario;
-use exc_plant::world::EVENT_MIN_S;
+use exc_plant::world::EpisodeCounter;
 
 use crate::InputError;
 use crate::launch;
@@ -70,35 +70,12 @@ struct Meter {
     weighed: Option<(f64, f64)>,
     peak_force_n: f64,
     max_depth_m: f64,
-    episodes: [EpisodeEdge; 3],
+    episodes: [EpisodeCounter; 3],
     external: BTreeMap<u64, (f64, f64)>,
     observer_sq: (f64, usize),
     pattern_sq: (f64, usize),
     last_time_s: f64,
     soil_kg: f64,
-}
-
-/// Rising edges of a condition that lasts at least [`EVENT_MIN_S`].
-#[derive(Default, Clone, Copy)]
-struct EpisodeEdge {
-    since_s: Option<f64>,
-    counted: bool,
-    episodes: u32,
-}
-
-impl EpisodeEdge {
-    fn update(&mut self, on: bool, t_s: f64) {
-        if on {
-            let since = *self.since_s.get_or_insert(t_s);
-            if !self.counted && t_s - since >= EVENT_MIN_S {
-                self.counted = true;
-                self.episodes += 1;
-            }
-        } else {
-            self.since_s = None;
-            self.counted = false;
-        }
-    }
 }
 
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
@@ -160,10 +137,6 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let beats = bus.subscriber(&channels::HEARTBEAT)?;
 
     let terrain = scenario.terrain.clone();
-    let ground = move |x: f64| {
-        terrain.ground_z_m
-            + (x - terrain.slope_start_x_m).max(0.0) * terrain.slope_deg.to_radians().tan()
-    };
     // A cycle whose tip never rises 0.5 m above the ground (a plan made for other ground)
     // is weighed when the plan and its overtime are over, as `exc sim` does.
     let cycle_end_s = exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S;
@@ -175,12 +148,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         while let Some(t) = truth.receive()? {
             // Machine time from the step count (realtime stamps are CLOCK_MONOTONIC).
             let time_s = t.step as f64 * 1e-3;
+            let dt_s = time_s - meter.last_time_s;
             meter.last_time_s = time_s;
             meter.soil_kg = t.bucket_soil_kg;
             let force = t.contact.force_norm_n();
             meter.peak_force_n = meter.peak_force_n.max(force);
             meter.engaged |= force > 0.0;
-            let depth = ground(t.tip.x_m) - t.tip.z_m;
+            let depth = terrain.ground_z_at_m(t.tip.x_m) - t.tip.z_m;
             meter.max_depth_m = meter.max_depth_m.max(depth);
             let stalled = t.cylinder_stalled.iter().any(|s| *s);
             for (edge, on) in
@@ -189,7 +163,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                     .iter_mut()
                     .zip([t.base_lifted, t.base_dragged, stalled])
             {
-                edge.update(on, time_s);
+                edge.update(on, dt_s);
             }
             if meter.engaged && meter.weighed.is_none() && -depth >= 0.5 {
                 meter.weighed = Some((t.bucket_soil_kg, time_s));

@@ -106,7 +106,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut log_error = None;
     let started = Instant::now();
-    let ground = original_ground(&setup);
+    let terrain = &setup.sim.scenario.terrain;
     let mut profile: Vec<ProfileSample> = Vec::new();
     let result = run_cycle(&setup, mode, log.is_some(), |view| {
         let t = &view.sim.truth;
@@ -117,7 +117,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             } else {
                 0.0
             },
-            height_m: t.tip.z_m - ground(t.tip.x_m),
+            height_m: t.tip.z_m - terrain.ground_z_at_m(t.tip.x_m),
         });
         if let Some(log) = log.as_mut()
             && log_error.is_none()
@@ -146,12 +146,6 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     print_report(&args, &scenario, mode, &result, wall_ms);
     Ok(ExitCode::SUCCESS)
-}
-
-/// Height of the scenario's original ground at x (flat, then the slope).
-fn original_ground(setup: &CycleSetup) -> impl Fn(f64) -> f64 + use<> {
-    let t = setup.sim.scenario.terrain.clone();
-    move |x| t.ground_z_m + (x - t.slope_start_x_m).max(0.0) * t.slope_deg.to_radians().tan()
 }
 
 /// One step as the process set's recorder would log it: the sim's CAN frames and ground

@@ -233,9 +233,27 @@ fn measure(transport: Transport, count: u64) -> anyhow::Result<LatencyReport> {
     })
 }
 
+/// The `P` of DESIGN §14 from measured latencies (ns; sorted in place) of `sent`
+/// messages; `None` when nothing arrived.
+pub(super) fn latency_report(latencies_ns: &mut [u64], sent: u64) -> Option<LatencyReport> {
+    let received = latencies_ns.len() as u64;
+    let p = percentiles(latencies_ns)?;
+    Some(LatencyReport {
+        p50_us: p.p50_us,
+        p99_us: p.p99_us,
+        p999_us: p.p999_us,
+        max_us: p.max_us,
+        samples: received,
+        lost: sent.saturating_sub(received),
+    })
+}
+
 /// Calls `send(seq)` for `seq` in `0..count`, one per absolute 1 ms deadline (a late send
 /// does not shift the ones after it).
-fn pace(count: u64, mut send: impl FnMut(u64) -> anyhow::Result<()>) -> anyhow::Result<()> {
+pub(super) fn pace(
+    count: u64,
+    mut send: impl FnMut(u64) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let start_ns = monotonic_ns() + PERIOD_NS;
     for seq in 0..count {
         exc_bus::sleep_until_ns(start_ns + seq * PERIOD_NS);

@@ -18,6 +18,8 @@ use anyhow::{Context, bail};
 use serde::Serialize;
 
 use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, ServicePrefix, monotonic_ns, shutdown};
+
+use super::ipc::{LatencyReport, latency_report, pace};
 use exc_headless::CycleSetup;
 use exc_messages::{Header, MachineState, Validity, channels};
 
@@ -25,28 +27,11 @@ const PERIOD_NS: u64 = 1_000_000;
 /// The receiver gives up after this long without a command.
 const IDLE: Duration = Duration::from_secs(2);
 
-/// One latency distribution (the `P` of DESIGN §14).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Latency {
-    /// Median.
-    pub p50_us: f64,
-    /// 99th percentile.
-    pub p99_us: f64,
-    /// 99.9th percentile.
-    pub p999_us: f64,
-    /// Worst.
-    pub max_us: f64,
-    /// Commands received and measured.
-    pub samples: u64,
-    /// States never answered.
-    pub lost: u64,
-}
-
 /// The `loop` part of the bench JSON.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LoopReport {
     /// State published → command received.
-    pub state_to_command: Latency,
+    pub state_to_command: LatencyReport,
     /// Commands later than one period, plus states never answered.
     pub deadline_misses: u64,
     /// States sent.
@@ -60,12 +45,6 @@ impl Drop for Controller {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-fn nearest_rank(sorted: &[u64], per_mille: u64) -> u64 {
-    let n = sorted.len() as u64;
-    let rank = (per_mille * n).div_ceil(1000).clamp(1, n);
-    sorted[(rank - 1) as usize]
 }
 
 /// Runs `seconds` of 1 kHz states through a controller process.
@@ -172,42 +151,24 @@ pub fn run(seconds: f64) -> anyhow::Result<LoopReport> {
     });
     // Give the receiver time to connect before the first state.
     std::thread::sleep(Duration::from_millis(200));
-    let first_ns = monotonic_ns() + PERIOD_NS;
-    for k in 0..count {
-        exc_bus::sleep_until_ns(first_ns + k * PERIOD_NS);
-        if shutdown::requested() {
-            bail!("interrupted after {k} of {count} states");
-        }
+    pace(count, |_| {
         let now = monotonic_ns();
-        states.publish(state(now), now)?;
-    }
+        Ok(states.publish(state(now), now).map(drop)?)
+    })?;
     let mut latencies = receiver
         .join()
         .map_err(|_| anyhow::anyhow!("the receiver thread panicked"))??;
-    latencies.sort_unstable();
     let received = latencies.len() as u64;
-    let lost = count.saturating_sub(received);
     let late = latencies.iter().filter(|&&ns| ns > PERIOD_NS).count() as u64;
-    let us = |ns: u64| ns as f64 / 1000.0;
-    let latency = if latencies.is_empty() {
-        Latency {
-            p50_us: 0.0,
-            p99_us: 0.0,
-            p999_us: 0.0,
-            max_us: 0.0,
-            samples: 0,
-            lost,
-        }
-    } else {
-        Latency {
-            p50_us: us(nearest_rank(&latencies, 500)),
-            p99_us: us(nearest_rank(&latencies, 990)),
-            p999_us: us(nearest_rank(&latencies, 999)),
-            max_us: us(*latencies.last().unwrap_or(&0)),
-            samples: received,
-            lost,
-        }
-    };
+    let latency = latency_report(&mut latencies, count).unwrap_or(LatencyReport {
+        p50_us: 0.0,
+        p99_us: 0.0,
+        p999_us: 0.0,
+        max_us: 0.0,
+        samples: 0,
+        lost: count,
+    });
+    let lost = count.saturating_sub(received);
     Ok(LoopReport {
         state_to_command: latency,
         deadline_misses: late + lost,
