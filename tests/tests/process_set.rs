@@ -22,7 +22,8 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
     let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
 
-    let _supervisor = Proc::start(&binary("exc-supervisor"), &["--config", config], &prefix);
+    let lockstep = ["--config", config, "--clock", "lockstep"];
+    let _supervisor = Proc::start(&binary("exc-supervisor"), &lockstep, &prefix);
     let _planner = Proc::start(&binary("exc-planner"), &["--config", config], &prefix);
     let controller = Proc::start(
         &binary("exc-controller"),
@@ -218,8 +219,9 @@ fn halt_with_sim_fault(name: &str, sim_sets: &[&str]) -> (exc_messages::Supervis
     for set in sim_sets {
         sim_args.extend(["--set", set]);
     }
+    let lockstep = ["--config", config, "--clock", "lockstep"];
     let _procs = [
-        Proc::start(&binary("exc-supervisor"), &["--config", config], &prefix),
+        Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
         Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
         Proc::start(
             &binary("exc-controller"),
@@ -291,7 +293,7 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
     let procs = [
         (
             "supervisor",
-            Proc::start(&binary("exc-supervisor"), &["--config", config], &prefix),
+            Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
         ),
         (
             "planner",

@@ -4,26 +4,31 @@
 
 use exc_system_tests::{binary, unique_prefix, workspace};
 
-#[test]
-fn exc_run_digs_one_cycle_in_lockstep_and_reports_it_as_json() {
-    let prefix = unique_prefix("run");
-    // From the repository root, as the README runs it (config/sim.toml, config/).
+/// Runs `exc <args>` from the repository root (as the README does: config/sim.toml,
+/// config/) on its own service prefix; returns its JSON lines.
+fn exc_json(args: &[&str]) -> Vec<serde_json::Value> {
     let output = std::process::Command::new(binary("exc"))
-        .args(["run", "--clock", "lockstep", "--json"])
+        .args(args)
         .current_dir(workspace())
-        .env(exc_messages::channels::PREFIX_ENV, &prefix)
+        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("run"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
     assert!(
         output.status.success(),
-        "{stdout}\n{}",
+        "{args:?}: {stdout}\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let lines: Vec<serde_json::Value> = stdout
+    stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
-        .collect();
+        .collect()
+}
+
+#[test]
+fn exc_run_digs_one_cycle_in_lockstep_and_reports_it_as_json() {
+    let lines = exc_json(&["run", "--clock", "lockstep", "--json"]);
+    let stdout = format!("{lines:?}");
     assert_eq!(lines.len(), 2, "{stdout}");
     let cycle = &lines[0];
     for key in [
@@ -51,6 +56,57 @@ fn exc_run_digs_one_cycle_in_lockstep_and_reports_it_as_json() {
     let summary = &lines[1];
     assert_eq!(summary["summary"], true);
     assert_eq!(summary["cycles"], 1);
+    assert_same_cycle(cycle, "flat-clay", "modulated");
+}
+
+/// The process set in lockstep digs exactly the cycle of the headless loop (DESIGN §1:
+/// same components, same frames, nothing depends on scheduling): every number `exc sim`
+/// reports for it is reproduced to rounding.
+fn assert_same_cycle(run: &serde_json::Value, scenario: &str, mode: &str) {
+    let sim = &exc_json(&["sim", "--scenario", scenario, "--mode", mode, "--json"])[0];
+    for key in [
+        "payload_t",
+        "cycle_s",
+        "peak_force_n",
+        "force_rmse_n",
+        "observer_rmse_n",
+        "max_depth_m",
+    ] {
+        let (a, b) = (run[key].as_f64().unwrap(), sim[key].as_f64().unwrap());
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+            "{scenario} {mode} {key}: exc run {a} vs exc sim {b}"
+        );
+    }
+    for key in [
+        "overload_events",
+        "lift_events",
+        "drag_events",
+        "stall_events",
+        "halted",
+    ] {
+        assert_eq!(run[key], sim[key], "{scenario} {mode} {key}");
+    }
+}
+
+#[test]
+fn lockstep_overloads_are_those_of_the_headless_loop() {
+    let lines = exc_json(&[
+        "run",
+        "--clock",
+        "lockstep",
+        "--scenario",
+        "buried-pipe",
+        "--mode",
+        "nominal",
+        "--json",
+    ]);
+    assert!(
+        lines[0]["overload_events"].as_u64().unwrap() > 0,
+        "{}",
+        lines[0]
+    );
+    assert_same_cycle(&lines[0], "buried-pipe", "nominal");
 }
 
 #[test]

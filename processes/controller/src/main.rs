@@ -14,10 +14,12 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock, Replay};
+use exc_bus::{
+    Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, Publisher, RealtimeClock, Replay,
+};
 use exc_control::{ControlConfig, ControlMode, Controller};
 use exc_dmp::DmpConfig;
-use exc_messages::channels;
+use exc_messages::{JointCommand, MachineState, channels};
 use exc_modulator::ForcePattern;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -95,6 +97,29 @@ fn run(args: &Args) -> anyhow::Result<()> {
     tracing::info!(mode = ?args.mode, soil = %args.soil, "controlling");
     let mut failure = None;
     let mut last_hold = String::new();
+    let lockstep_run = args.clock == ClockMode::Lockstep;
+    // Lockstep: the last step answered (stamp, command), and a step waiting for a plan.
+    let mut answered: Option<(u64, JointCommand)> = None;
+    let mut unplanned: Option<MachineState> = None;
+    let mut answer = |state: &MachineState,
+                      controller: &mut Controller,
+                      commands: &mut Publisher<JointCommand>|
+     -> anyhow::Result<(u64, JointCommand)> {
+        let stamp_ns = state.header.stamp_ns;
+        let out = controller.step(state);
+        // A hold says why, once per change of reason.
+        let reason = out.command.hold_reason.as_str();
+        if out.command.hold && reason != last_hold {
+            tracing::warn!(reason, "holding");
+        }
+        last_hold.clear();
+        if out.command.hold {
+            last_hold.push_str(reason);
+        }
+        estimates.publish(out.estimate, stamp_ns)?;
+        commands.publish(out.command, stamp_ns)?;
+        Ok((stamp_ns, out.command))
+    };
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
             if wake.is(&on_plan) {
@@ -109,25 +134,35 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         Err(e) => tracing::warn!(cycle = plan.cycle, "{e}"),
                     }
                 }
+                if controller.plan_cycle().is_some()
+                    && let Some(state) = unplanned.take()
+                {
+                    answered = Some(answer(&state, &mut controller, &mut commands)?);
+                }
             }
             if wake.is(&on_state) {
                 while let Some(state) = states.receive()? {
                     let stamp_ns = state.header.stamp_ns;
-                    if args.clock == ClockMode::Lockstep {
+                    if lockstep_run {
+                        // A step offered again gets the same answer, not a second step.
+                        if let Some((stamp, command)) = answered
+                            && stamp == stamp_ns
+                        {
+                            commands.publish(command, stamp_ns)?;
+                            continue;
+                        }
                         lockstep.advance_to(stamp_ns);
+                        // The machine waits for the cycle's plan rather than stepping on
+                        // holds, so every run starts its cycle at the same step.
+                        if controller.plan_cycle().is_none() {
+                            if unplanned.is_none() {
+                                tracing::info!("waiting for a plan");
+                            }
+                            unplanned = Some(state);
+                            continue;
+                        }
                     }
-                    let out = controller.step(&state);
-                    // A hold says why, once per change of reason.
-                    let reason = out.command.hold_reason.as_str();
-                    if out.command.hold && reason != last_hold {
-                        tracing::warn!(reason, "holding");
-                    }
-                    last_hold.clear();
-                    if out.command.hold {
-                        last_hold.push_str(reason);
-                    }
-                    estimates.publish(out.estimate, stamp_ns)?;
-                    commands.publish(out.command, stamp_ns)?;
+                    answered = Some(answer(&state, &mut controller, &mut commands)?);
                 }
             }
             Ok(())

@@ -13,26 +13,35 @@
 //!   stays fresh, so a dead controller leaves the machine stopped, not on its last
 //!   reference.
 //!
-//! Lease and command ages are measured on CLOCK_MONOTONIC at reception, in both run
-//! clocks; the frames sent to the simulator carry the stamp of the state they answer (the
-//! lockstep simulator steps on it).
+//! Lease and command ages are measured on the run's clock at reception: CLOCK_MONOTONIC
+//! in realtime, machine time (the newest state stamp) in lockstep. The frames sent to the
+//! simulator carry the stamp of the state they answer (the lockstep simulator steps on
+//! it). In lockstep the machine waits for the loop, so a command that finds no lease
+//! covering its step waits for the supervisor's next one (up to [`LEASE_WAIT`] of wall
+//! time, then it is answered with a stop frame), and there is no silence stop: machine
+//! time does not pass without an answer. A step the simulator offers again is answered
+//! from the state already published for it.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
 use serde::Deserialize;
 
-use exc_bus::{
-    Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock, monotonic_ns,
-};
+use exc_bus::{Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock};
 use exc_can::{
-    ActuatorConfig, ActuatorWriter, Batch, CandumpReplay, Dbc, FrameSource, ReplayConfig,
-    SocketCanSource, StateDecoder, StateDecoderConfig,
+    ActuatorConfig, ActuatorWriter, Batch, CandumpReplay, Dbc, Decision, FrameSource, ReplayConfig,
+    SocketCanSource, StateDecoder, StateDecoderConfig, StopReason,
 };
 use exc_messages::{CanFrameBatch, Header, JointCommand, MachineState, Name, channels};
+
+const LEASE_DISABLED: Decision = Decision::Stop(StopReason::LeaseDisabled);
+
+/// How long, in lockstep, a command waits for a lease covering its step before the step
+/// is answered with a stop frame (a supervisor this late is gone or stuck).
+const LEASE_WAIT: Duration = Duration::from_millis(100);
 
 #[derive(Parser)]
 #[command(
@@ -126,10 +135,10 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     let source = parse_source(&args.source)?;
     let Parts {
         mut decoder,
-        mut writer,
+        writer,
     } = load(args).context("cannot build the sensor driver")?;
     // Open the hardware before the bus: a missing interface is the first error reported.
-    let mut hardware: Option<Hardware> = match &source {
+    let hardware: Option<Hardware> = match &source {
         Source::Sim => None,
         Source::Candump(path) => Some(Hardware::Replay(Box::new(CandumpReplay::open(
             path,
@@ -139,7 +148,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     };
     let bus = Bus::open("sensor-driver")?;
     let mut states = bus.publisher(&channels::MACHINE_STATE)?;
-    let mut to_machine = bus.publisher(&channels::CAN_TO_MACHINE)?;
+    let to_machine = bus.publisher(&channels::CAN_TO_MACHINE)?;
     let from_machine = bus.subscriber(&channels::CAN_FROM_MACHINE)?;
     let commands = bus.subscriber(&channels::JOINT_COMMAND)?;
     let leases = bus.subscriber(&channels::ENABLE_LEASE)?;
@@ -152,47 +161,89 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     };
     let process = ProcessLoop::new(&bus, clock)?.with_period(Duration::from_millis(1))?;
     let silence_ns = writer.config().command_max_age_ns;
+    let mut out = Output {
+        writer,
+        to_machine,
+        hardware,
+    };
     let on_frames = process.on_data(&from_machine)?;
     let on_command = process.on_data(&commands)?;
     let on_lease = process.on_data(&leases)?;
     tracing::info!(source = %args.source, clock = ?args.clock, "driving");
 
     let mut seq = 0u64;
+    let lockstep_run = args.clock == ClockMode::Lockstep;
     let mut last_state_stamp = 0u64;
-    let mut last_command_ns = monotonic_ns();
+    let mut last_state: Option<MachineState> = None;
+    let mut last_command_ns = clock.now_ns();
+    // Lockstep: the step (its stamp) whose command waits for a lease, since when.
+    let mut waiting: Option<(u64, Instant)> = None;
+    let lease_missing = |d: Decision| {
+        matches!(
+            d,
+            Decision::Stop(StopReason::NoLease | StopReason::LeaseExpired)
+        )
+    };
     let mut frames = Vec::new();
     let mut failure = None;
     let mut ended = false;
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
-            let mut publish_state =
-                |batch: &CanFrameBatch, stamp_ns: u64| -> anyhow::Result<MachineState> {
-                    let state = decoder.decode(batch, stamp_ns, seq);
-                    seq += 1;
-                    states.publish(state, stamp_ns)?;
-                    Ok(state)
+            // Decodes and publishes a step's frames, or publishes `again` (a step offered
+            // again) as it was.
+            let mut publish_state = |batch: &CanFrameBatch,
+                                     stamp_ns: u64,
+                                     again: Option<MachineState>|
+             -> anyhow::Result<MachineState> {
+                let state = match again {
+                    Some(state) => state,
+                    None => {
+                        seq += 1;
+                        decoder.decode(batch, stamp_ns, seq - 1)
+                    }
                 };
+                states.publish(state, stamp_ns)?;
+                Ok(state)
+            };
             if wake.is(&on_lease) {
+                let was_disabled = out.writer.decide(clock.now_ns()) == LEASE_DISABLED;
                 while let Some(lease) = leases.receive()? {
-                    writer.set_lease(&lease, monotonic_ns());
+                    out.writer.set_lease(&lease, clock.now_ns());
+                }
+                // A halt is answered at once: the current step gets a stop frame.
+                if !was_disabled && out.writer.decide(clock.now_ns()) == LEASE_DISABLED {
+                    waiting = None;
+                    out.send(clock, last_state_stamp)?;
+                }
+                if let Some((stamp_ns, _)) = waiting
+                    && !lease_missing(out.writer.decide(clock.now_ns()))
+                {
+                    waiting = None;
+                    out.send(clock, stamp_ns)?;
                 }
             }
             if wake.is(&on_frames) {
                 while let Some(batch) = from_machine.receive()? {
                     let stamp_ns = batch.header.stamp_ns;
-                    if args.clock == ClockMode::Lockstep {
+                    if lockstep_run {
+                        if let Some(state) = last_state.filter(|_| stamp_ns == last_state_stamp) {
+                            // The simulator offers a step again: same state, same stamp.
+                            publish_state(&batch, stamp_ns, Some(state))?;
+                            continue;
+                        }
                         lockstep.advance_to(stamp_ns);
                     }
-                    let state = publish_state(&batch, stamp_ns)?;
+                    let state = publish_state(&batch, stamp_ns, None)?;
                     if state.valid.joints {
-                        writer.set_measured(state.joint_angle_rad);
+                        out.writer.set_measured(state.joint_angle_rad);
                     }
                     last_state_stamp = stamp_ns;
+                    last_state = Some(state);
                 }
             }
             if wake.is(&on_command) {
                 while let Some(command) = commands.receive()? {
-                    let now = monotonic_ns();
+                    let now = clock.now_ns();
                     // Ages on the driver's clock (see the module docs).
                     let received = JointCommand {
                         header: Header {
@@ -201,18 +252,18 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                         },
                         ..command
                     };
-                    writer.set_command(&received, now);
-                    send(
-                        &mut writer,
-                        &mut to_machine,
-                        &mut hardware,
-                        command.header.stamp_ns,
-                    )?;
+                    out.writer.set_command(&received, now);
                     last_command_ns = now;
+                    if lockstep_run && lease_missing(out.writer.decide(now)) {
+                        waiting = Some((command.header.stamp_ns, Instant::now()));
+                        continue;
+                    }
+                    waiting = None;
+                    out.send(clock, command.header.stamp_ns)?;
                 }
             }
             if wake.is_tick() {
-                if let Some(source) = hardware.as_mut() {
+                if let Some(source) = out.hardware.as_mut() {
                     match source.source().next_batch(&mut frames)? {
                         Batch::Ended => {
                             ended = true;
@@ -228,25 +279,25 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                                     break;
                                 }
                             }
-                            let stamp_ns = monotonic_ns();
-                            let state = publish_state(&batch, stamp_ns)?;
+                            let stamp_ns = clock.now_ns();
+                            let state = publish_state(&batch, stamp_ns, None)?;
                             if state.valid.joints {
-                                writer.set_measured(state.joint_angle_rad);
+                                out.writer.set_measured(state.joint_angle_rad);
                             }
                             last_state_stamp = stamp_ns;
                         }
                     }
                 }
                 // No command for longer than a command stays fresh: the machine gets stop
-                // frames, not silence (in lockstep too: the exchange takes microseconds,
-                // so this silence means the controller is gone).
-                if monotonic_ns().saturating_sub(last_command_ns) > silence_ns {
-                    send(
-                        &mut writer,
-                        &mut to_machine,
-                        &mut hardware,
-                        last_state_stamp,
-                    )?;
+                // frames, not silence. (Never in lockstep: machine time waits for commands.)
+                if clock.now_ns().saturating_sub(last_command_ns) > silence_ns {
+                    out.send(clock, last_state_stamp)?;
+                }
+                if let Some((stamp_ns, since)) = waiting
+                    && since.elapsed() > LEASE_WAIT
+                {
+                    waiting = None;
+                    out.send(clock, stamp_ns)?;
                 }
             }
             Ok(())
@@ -256,7 +307,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         }
         Flow::stop_on_error(result, &mut failure)
     })?;
-    let stats = writer.stats();
+    let stats = out.writer.stats();
     tracing::info!(
         states = seq,
         followed = stats.followed,
@@ -270,34 +321,39 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     }
 }
 
-/// One actuator frame as the writer decides it, to the simulator's channel (stamped with
-/// the state it answers) or the hardware.
-fn send(
-    writer: &mut ActuatorWriter,
-    to_machine: &mut exc_bus::Publisher<CanFrameBatch>,
-    hardware: &mut Option<Hardware>,
-    stamp_ns: u64,
-) -> anyhow::Result<()> {
-    let (frame, _decision) = writer.frame(monotonic_ns());
-    match hardware {
-        None => {
-            let mut batch = CanFrameBatch {
-                header: Header {
-                    stamp_ns,
-                    source: Name::new("sensor-driver"),
+/// Where actuator frames go: the writer that decides them and the simulator's channel or
+/// the hardware.
+struct Output {
+    writer: ActuatorWriter,
+    to_machine: exc_bus::Publisher<CanFrameBatch>,
+    hardware: Option<Hardware>,
+}
+
+impl Output {
+    /// One actuator frame as the writer decides it, to the simulator's channel (stamped
+    /// with the state it answers) or the hardware.
+    fn send(&mut self, clock: &dyn Clock, stamp_ns: u64) -> anyhow::Result<()> {
+        let (frame, _decision) = self.writer.frame(clock.now_ns());
+        match &mut self.hardware {
+            None => {
+                let mut batch = CanFrameBatch {
+                    header: Header {
+                        stamp_ns,
+                        source: Name::new("sensor-driver"),
+                        ..Default::default()
+                    },
                     ..Default::default()
-                },
-                ..Default::default()
-            };
-            batch
-                .frames
-                .push(frame)
-                .map_err(|e| anyhow::anyhow!("actuator batch: {e}"))?;
-            to_machine.publish(batch, stamp_ns)?;
+                };
+                batch
+                    .frames
+                    .push(frame)
+                    .map_err(|e| anyhow::anyhow!("actuator batch: {e}"))?;
+                self.to_machine.publish(batch, stamp_ns)?;
+            }
+            Some(Hardware::Socket(socket)) => socket.send(&frame)?,
+            // A replay has no machine to command.
+            Some(Hardware::Replay(_)) => {}
         }
-        Some(Hardware::Socket(socket)) => socket.send(&frame)?,
-        // A replay has no machine to command.
-        Some(Hardware::Replay(_)) => {}
+        Ok(())
     }
-    Ok(())
 }

@@ -6,7 +6,10 @@
 //! forwards actuator commands only under a fresh one) and, every 10 ms and on each change,
 //! its status.
 //!
-//! Times are CLOCK_MONOTONIC in both run clocks: liveness is about the real processes.
+//! Liveness (heartbeats, pids) is CLOCK_MONOTONIC in both run clocks: it is about the
+//! real processes. In `--clock lockstep` the enable lease and the invalid-data tolerance
+//! run on machine time (the state stamps) and a lease follows every state, so the
+//! simulated machine's outcome does not depend on scheduling (`MachineClock::Lockstep`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -15,9 +18,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
+use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
 use exc_messages::{SupervisorState, channels};
-use exc_supervisor::{JointRange, Supervisor, SupervisorConfig, parse_mode};
+use exc_supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, parse_mode};
 
 /// How often the critical processes' pids are checked.
 const NODE_CHECK: Duration = Duration::from_millis(100);
@@ -31,6 +34,9 @@ struct Args {
     /// Override the mode of supervisor.toml (`enforce` or `monitor`).
     #[arg(long)]
     mode: Option<String>,
+    /// `realtime` or `lockstep` (the simulator steps when the loop has answered).
+    #[arg(long, default_value = "realtime")]
+    clock: ClockMode,
 }
 
 fn main() -> ExitCode {
@@ -54,7 +60,13 @@ fn load(args: &Args) -> anyhow::Result<Supervisor> {
         min_rad: limits.min_rad.into(),
         max_rad: limits.max_rad.into(),
     };
-    Supervisor::new(config, joints).with_context(|| format!("{}", path.display()))
+    let clock = match args.clock {
+        ClockMode::Realtime => MachineClock::Realtime,
+        ClockMode::Lockstep => MachineClock::Lockstep,
+    };
+    Ok(Supervisor::new(config, joints)
+        .with_context(|| format!("{}", path.display()))?
+        .with_clock(clock))
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
@@ -94,6 +106,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 while let Some(s) = states.receive()? {
                     supervisor.on_state(&s, now);
                 }
+                // In lockstep the driver waits for a lease covering each step.
+                if args.clock == ClockMode::Lockstep {
+                    let lease = supervisor.tick(now).lease;
+                    leases.publish(lease, lease.header.stamp_ns)?;
+                }
             }
             if wake.is(&on_estimate) {
                 while let Some(e) = estimates.receive()? {
@@ -114,7 +131,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             if wake.is_tick() {
                 let out = supervisor.tick(now);
-                leases.publish(out.lease, now)?;
+                // Stamped on the lease's clock (machine time in lockstep).
+                leases.publish(out.lease, out.lease.header.stamp_ns)?;
                 ticks += 1;
                 if out.status.state != last_state || ticks.is_multiple_of(10) {
                     if out.status.state == SupervisorState::Halted && last_state != out.status.state

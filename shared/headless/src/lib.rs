@@ -14,7 +14,7 @@
 use std::path::{Path, PathBuf};
 
 use exc_can::{StateDecoder, StateDecoderConfig};
-use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, CyclePhase, plan};
+use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, plan};
 use exc_dmp::DmpConfig;
 use exc_messages::{CanFrameBatch, Header, MachineState, Name, NominalPlan, SupervisorStatus};
 use exc_modulator::ForcePattern;
@@ -166,7 +166,8 @@ pub struct CycleResult {
     pub halted: bool,
     /// Why, as in the JSON (`force_overload`), if it did.
     pub halt_reason: Option<&'static str>,
-    /// RMS of the estimated force minus the scaled expert pattern over the digging phase.
+    /// RMS of the estimated force minus the scaled expert pattern over the digging phase
+    /// (the valid estimates whose pattern force is above zero).
     pub force_rmse_n: Option<f64>,
     /// RMS of the estimated minus the true external tip force (vector) over the cycle.
     pub observer_rmse_n: f64,
@@ -256,8 +257,10 @@ pub fn run_cycle(
             observer_sq.0 += (e.force_x_n - ex).powi(2) + (e.force_z_n - ez).powi(2);
             observer_sq.1 += 1;
         }
-        if control.phase == CyclePhase::Digging {
-            let err = control.estimate.force_norm_n - control.modulation.pattern_n;
+        // Where the pattern is defined, as anything reading the force-estimate channel
+        // sees it (`exc run`, log analysis).
+        if control.estimate.valid && control.estimate.pattern_force_n > 0.0 {
+            let err = control.estimate.force_norm_n - control.estimate.pattern_force_n;
             result_force_sq.0 += err * err;
             result_force_sq.1 += 1;
         }

@@ -19,7 +19,7 @@
 
 mod supervisor;
 
-pub use supervisor::{JointRange, Supervisor, SupervisorConfig, SupervisorOutput};
+pub use supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, SupervisorOutput};
 
 use exc_messages::{
     ForceEstimate, HaltReason, Header, Name, SupervisorMode, SupervisorState, SupervisorStatus,

@@ -50,6 +50,21 @@ pub struct SupervisorOutput {
     pub lease: EnableLease,
 }
 
+/// The clock the machine runs on (DESIGN §1), which decides what "late" means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MachineClock {
+    /// The machine moves at wall-clock pace: every deadline is wall-clock time.
+    #[default]
+    Realtime,
+    /// The simulated machine steps only when the loop has answered, so it waits for late
+    /// processes. Liveness (heartbeats, pids) stays wall-clock; the state deadline
+    /// becomes the heartbeat deadline (a stalled state stream is a slow process, not a
+    /// machine moving unobserved); the invalid-data tolerance and the enable lease run on
+    /// machine time (the state stamps), so a run's outcome does not depend on how the
+    /// operating system schedules the processes.
+    Lockstep,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 struct Watched {
     name: Name,
@@ -81,6 +96,9 @@ pub struct Supervisor {
     invalid_why: &'static str,
     status: SupervisorStatus,
     lease_seq: u64,
+    clock: MachineClock,
+    /// The newest state stamp: machine time.
+    machine_ns: u64,
 }
 
 fn range_error(key: &'static str, value: f64, allowed: &'static str) -> SupervisorError {
@@ -151,7 +169,23 @@ impl Supervisor {
             invalid_since_ns: None,
             invalid_why: "",
             lease_seq: 0,
+            clock: MachineClock::Realtime,
+            machine_ns: 0,
         })
+    }
+
+    /// Runs on `clock` (default [`MachineClock::Realtime`]).
+    pub fn with_clock(mut self, clock: MachineClock) -> Self {
+        self.clock = clock;
+        self
+    }
+
+    /// How old the newest state may be (wall clock), for this clock.
+    fn state_deadline_ns(&self) -> u64 {
+        match self.clock {
+            MachineClock::Realtime => self.config.state_deadline_ns,
+            MachineClock::Lockstep => self.config.heartbeat_deadline_ns,
+        }
     }
 
     /// The configuration it runs with.
@@ -197,11 +231,16 @@ impl Supervisor {
     /// A machine-state sample, received at `now_ns`.
     pub fn on_state(&mut self, state: &MachineState, now_ns: u64) {
         self.last_state_ns = Some(now_ns);
+        self.machine_ns = self.machine_ns.max(state.header.stamp_ns);
+        let invalid_ns = match self.clock {
+            MachineClock::Realtime => now_ns,
+            MachineClock::Lockstep => state.header.stamp_ns,
+        };
         match self.invalid_reason(state) {
             Some(why) => {
-                let since = *self.invalid_since_ns.get_or_insert(now_ns);
+                let since = *self.invalid_since_ns.get_or_insert(invalid_ns);
                 self.invalid_why = why;
-                if now_ns.saturating_sub(since) >= self.config.invalid_tolerance_ns {
+                if invalid_ns.saturating_sub(since) >= self.config.invalid_tolerance_ns {
                     self.trip(HaltReason::InvalidData, why.to_owned(), now_ns);
                 }
             }
@@ -269,7 +308,7 @@ impl Supervisor {
             self.trip(HaltReason::ProcessSilent, name, now_ns);
         }
         if let Some(last) = self.last_state_ns
-            && now_ns.saturating_sub(last) > self.config.state_deadline_ns
+            && now_ns.saturating_sub(last) > self.state_deadline_ns()
         {
             let age_ms = now_ns.saturating_sub(last) as f64 * 1e-6;
             self.trip(
@@ -293,16 +332,20 @@ impl Supervisor {
         self.lease_seq += 1;
         self.status.header.seq = self.lease_seq;
         self.status.header.stamp_ns = now_ns;
+        let lease_ns = match self.clock {
+            MachineClock::Realtime => now_ns,
+            MachineClock::Lockstep => self.machine_ns,
+        };
         SupervisorOutput {
             status: self.status,
             lease: EnableLease {
                 header: Header {
                     seq: self.lease_seq,
-                    stamp_ns: now_ns,
+                    stamp_ns: lease_ns,
                     source: Name::new("supervisor"),
                 },
                 valid_until_ns: if enabled {
-                    now_ns + self.config.lease_ns
+                    lease_ns + self.config.lease_ns
                 } else {
                     0
                 },
@@ -321,7 +364,7 @@ impl Supervisor {
         });
         let state = self
             .last_state_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) <= self.config.state_deadline_ns)
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.state_deadline_ns())
             && self.invalid_since_ns.is_none();
         processes && state
     }
@@ -429,6 +472,49 @@ mod tests {
         assert_eq!(out.status.state, SupervisorState::Enabled);
         assert!(out.lease.enabled && out.lease.valid_until_ns == 11 * MS);
         s
+    }
+
+    #[test]
+    fn in_lockstep_the_lease_runs_on_machine_time_and_a_late_loop_is_not_stale() {
+        let mut s = Supervisor::new(config("enforce"), joints())
+            .unwrap()
+            .with_clock(MachineClock::Lockstep);
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 0);
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 0);
+        let at = |stamp_ns| MachineState {
+            header: Header {
+                stamp_ns,
+                ..Default::default()
+            },
+            ..state()
+        };
+        // Machine time 5 s, wall time 1 ms: the lease covers machine steps.
+        s.on_state(&at(5_000 * MS), MS);
+        let out = s.tick(MS);
+        assert!(out.lease.enabled);
+        assert_eq!(out.lease.header.stamp_ns, 5_000 * MS);
+        assert_eq!(out.lease.valid_until_ns, 5_010 * MS);
+        // The loop stalls 100 ms of wall time (the machine waits): not stale ...
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 100 * MS);
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 100 * MS);
+        assert!(s.tick(101 * MS).lease.enabled, "a late loop is not a halt");
+        // ... and invalid data is tolerated for 5 ms of machine time, however long the
+        // wall-clock gap between the samples.
+        let mut bad = at(5_001 * MS);
+        bad.head_pressure_pa[0] = f64::NAN;
+        s.on_state(&bad, 102 * MS);
+        bad.header.stamp_ns = 5_005 * MS;
+        s.on_state(&bad, 180 * MS);
+        assert!(s.tick(180 * MS).lease.enabled, "4 ms of machine time");
+        bad.header.stamp_ns = 5_006 * MS;
+        s.on_state(&bad, 181 * MS);
+        assert_eq!(s.tick(181 * MS).status.halt_reason, HaltReason::InvalidData);
+        // A stream stopped past the heartbeat deadline (200 ms here) is stale.
+        let mut s = running("enforce").with_clock(MachineClock::Lockstep);
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 150 * MS);
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 150 * MS);
+        assert!(s.tick(150 * MS).lease.enabled);
+        assert_eq!(s.tick(202 * MS).status.halt_reason, HaltReason::StaleState);
     }
 
     #[test]

@@ -63,15 +63,51 @@ fn set_flag(args: &mut Vec<String>, flag: &str, value: &str) {
     }
 }
 
+/// How many unpaired samples of each side are kept (4 s at 1 kHz).
+const UNPAIRED: usize = 4000;
+
+impl Meter {
+    fn pair_truth(&mut self, stamp_ns: u64, force: (f64, f64)) {
+        match self.estimated.remove(&stamp_ns) {
+            Some(estimate) => self.add_observer_error(estimate, force),
+            None => keep(&mut self.external, stamp_ns, force),
+        }
+    }
+
+    fn pair_estimate(&mut self, stamp_ns: u64, estimate: (f64, f64)) {
+        match self.external.remove(&stamp_ns) {
+            Some(force) => self.add_observer_error(estimate, force),
+            None => keep(&mut self.estimated, stamp_ns, estimate),
+        }
+    }
+
+    fn add_observer_error(&mut self, (ex, ez): (f64, f64), (x, z): (f64, f64)) {
+        self.observer_sq.0 += (ex - x).powi(2) + (ez - z).powi(2);
+        self.observer_sq.1 += 1;
+    }
+}
+
+fn keep(unpaired: &mut BTreeMap<u64, (f64, f64)>, stamp_ns: u64, force: (f64, f64)) {
+    unpaired.insert(stamp_ns, force);
+    while unpaired.len() > UNPAIRED {
+        unpaired.pop_first();
+    }
+}
+
 /// What one cycle measured, from the channels.
 #[derive(Default)]
 struct Meter {
     engaged: bool,
     weighed: Option<(f64, f64)>,
+    /// The stamp of the ground-truth sample at which the payload was weighed.
+    weighed_stamp_ns: Option<u64>,
     peak_force_n: f64,
     max_depth_m: f64,
     episodes: [EpisodeCounter; 3],
+    /// True external tip force `(x, z)` (N) by stamp, waiting for its estimate, and
+    /// estimates waiting for their truth: the two channels arrive in either order.
     external: BTreeMap<u64, (f64, f64)>,
+    estimated: BTreeMap<u64, (f64, f64)>,
     observer_sq: (f64, usize),
     pattern_sq: (f64, usize),
     last_time_s: f64,
@@ -107,7 +143,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             set_flag(process_args, "--scenario", &args.scenario);
             true
         }
-        "exc-controller" | "exc-sensor-driver" => {
+        "exc-controller" | "exc-sensor-driver" | "exc-supervisor" => {
             set_flag(process_args, "--clock", clock);
             if binary == "exc-controller" {
                 set_flag(process_args, "--soil", &scenario.soil.preset);
@@ -139,13 +175,17 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let terrain = scenario.terrain.clone();
     // A cycle whose tip never rises 0.5 m above the ground (a plan made for other ground)
     // is weighed when the plan and its overtime are over, as `exc sim` does.
-    let cycle_end_s = exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S;
+    let end_step = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
     let started = Instant::now();
     let mut meter = Meter::default();
     let mut halt: Option<(HaltReason, String)> = None;
     let mut misses: HashMap<String, u64> = HashMap::new();
     let mut watch = || -> anyhow::Result<Option<ExitCode>> {
         while let Some(t) = truth.receive()? {
+            // The cycle ends at its weighing, as in `exc sim`.
+            if meter.weighed_stamp_ns.is_some() {
+                continue;
+            }
             // Machine time from the step count (realtime stamps are CLOCK_MONOTONIC).
             let time_s = t.step as f64 * 1e-3;
             let dt_s = time_s - meter.last_time_s;
@@ -165,26 +205,26 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             {
                 edge.update(on, dt_s);
             }
-            if meter.engaged && meter.weighed.is_none() && -depth >= 0.5 {
+            let overtime = t.step >= end_step;
+            if meter.weighed.is_none() && (meter.engaged && -depth >= 0.5 || overtime) {
                 meter.weighed = Some((t.bucket_soil_kg, time_s));
+                meter.weighed_stamp_ns = Some(t.header.stamp_ns);
             }
-            meter.external.insert(
+            meter.pair_truth(
                 t.header.stamp_ns,
                 (t.external.force_x_n, t.external.force_z_n),
             );
-            while meter.external.len() > 4000 {
-                meter.external.pop_first();
-            }
         }
         while let Some(e) = estimates.receive()? {
-            if !e.valid {
+            // Estimates of the steps before the weighing (the one answering the step that
+            // reached it has been published before that step was made).
+            let after = meter
+                .weighed_stamp_ns
+                .is_some_and(|w| e.header.stamp_ns >= w);
+            if !e.valid || after {
                 continue;
             }
-            if let Some((x, z)) = meter.external.get(&e.header.stamp_ns) {
-                meter.observer_sq.0 +=
-                    (e.tip.force_x_n - x).powi(2) + (e.tip.force_z_n - z).powi(2);
-                meter.observer_sq.1 += 1;
-            }
+            meter.pair_estimate(e.header.stamp_ns, (e.tip.force_x_n, e.tip.force_z_n));
             if e.pattern_force_n > 0.0 {
                 meter.pattern_sq.0 += (e.force_norm_n - e.pattern_force_n).powi(2);
                 meter.pattern_sq.1 += 1;
@@ -203,10 +243,6 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             return Ok(Some(ExitCode::FAILURE));
         }
         if meter.weighed.is_some() {
-            return Ok(Some(ExitCode::SUCCESS));
-        }
-        if meter.last_time_s > cycle_end_s {
-            meter.weighed = Some((meter.soil_kg, meter.last_time_s));
             return Ok(Some(ExitCode::SUCCESS));
         }
         Ok(None)
