@@ -110,12 +110,45 @@ fn lockstep_overloads_are_those_of_the_headless_loop() {
 }
 
 #[test]
-fn exc_run_refuses_more_cycles_than_the_plant_can_dig() {
-    let output = std::process::Command::new(binary("exc"))
-        .args(["run", "--cycles", "3"])
-        .current_dir(workspace())
-        .output()
-        .unwrap();
-    assert_eq!(output.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&output.stderr).contains("--cycles 3"));
+fn exc_run_refuses_a_cycle_count_it_cannot_dig() {
+    for cycles in ["0", "11", "three"] {
+        let output = std::process::Command::new(binary("exc"))
+            .args(["run", "--cycles", cycles])
+            .current_dir(workspace())
+            .output()
+            .unwrap();
+        assert_eq!(output.status.code(), Some(2), "--cycles {cycles}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.contains("--cycles"), "{stderr}");
+    }
+}
+
+#[test]
+fn exc_run_digs_a_trench_cycle_after_cycle_and_pours_each_load_into_the_truck() {
+    let lines = exc_json(&["run", "--clock", "lockstep", "--cycles", "2", "--json"]);
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    let (one, two, summary) = (&lines[0], &lines[1], &lines[2]);
+    let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap();
+    for (n, cycle) in [(1, one), (2, two)] {
+        assert_eq!(cycle["cycle"], n);
+        assert_eq!(cycle["finished"], true, "{cycle}");
+        assert_eq!(cycle["halted"], false, "{cycle}");
+        // What was weighed went into the truck, none of it on the ground.
+        let (payload, dumped) = (f(cycle, "payload_t"), f(cycle, "dumped_t"));
+        assert!(payload > 2.0, "cycle {n} digs: {cycle}");
+        assert!((dumped - payload).abs() < 0.01 * payload, "{cycle}");
+        // Dig, raise, pour and return take longer than the dig.
+        assert!(
+            f(cycle, "total_cycle_s") > f(cycle, "cycle_s") + 5.0,
+            "{cycle}"
+        );
+    }
+    // The second cut starts from the first one's floor (the planner saw it with the
+    // LiDAR): the trench gets deeper by about a cut.
+    let (d1, d2) = (f(one, "max_depth_m"), f(two, "max_depth_m"));
+    assert!(d2 > d1 + 0.25, "{d1} then {d2}");
+    assert_eq!(summary["cycles"], 2);
+    let total = f(summary, "total_payload_t");
+    assert!((total - f(one, "payload_t") - f(two, "payload_t")).abs() < 1e-9);
+    assert!(f(summary, "m3_per_h") > 0.0);
 }

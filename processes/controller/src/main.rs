@@ -2,7 +2,13 @@
 //! wakes on every machine-state sample, steps the controller, and publishes the joint
 //! command and the force estimate stamped with the state's time; it starts a cycle on
 //! each plan with a new cycle number (the planner re-offers its plan, and the last one is
-//! replayed to a controller that starts or restarts after it was sent).
+//! replayed to a controller that starts or restarts after it was sent). Its status
+//! (cycle, phase) goes out on every change and every 100 steps; the planner sends the
+//! next plan when it says `Done`.
+//!
+//! In lockstep the machine waits for plans: a state that finds the controller with no
+//! plan, or done with its cycle, is answered only once the next plan has arrived, so
+//! each cycle starts at the same step whatever the planner's timing.
 //!
 //! Event-driven: no period of its own. Its heartbeat carries the input deadline misses
 //! (no state within `--state-deadline-ms`).
@@ -19,7 +25,7 @@ use exc_bus::{
 };
 use exc_control::{ControlConfig, ControlMode, Controller};
 use exc_dmp::DmpConfig;
-use exc_messages::{JointCommand, MachineState, channels};
+use exc_messages::{ControllerStatus, CyclePhase, JointCommand, MachineState, channels};
 use exc_modulator::ForcePattern;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -83,6 +89,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
     )?;
     let mut commands = bus.publisher(&channels::JOINT_COMMAND)?;
     let mut estimates = bus.publisher(&channels::FORCE_ESTIMATE)?;
+    let mut status = StatusOut {
+        publisher: bus.publisher(&channels::CONTROLLER_STATUS)?,
+        last: None,
+        since_last: 0,
+    };
 
     let realtime = RealtimeClock;
     let lockstep = LockstepClock::new();
@@ -103,10 +114,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut unplanned: Option<MachineState> = None;
     let mut answer = |state: &MachineState,
                       controller: &mut Controller,
-                      commands: &mut Publisher<JointCommand>|
+                      commands: &mut Publisher<JointCommand>,
+                      status: &mut StatusOut|
      -> anyhow::Result<(u64, JointCommand)> {
         let stamp_ns = state.header.stamp_ns;
         let out = controller.step(state);
+        status.offer(controller, stamp_ns)?;
         // A hold says why, once per change of reason.
         let reason = out.command.hold_reason.as_str();
         if out.command.hold && reason != last_hold {
@@ -134,10 +147,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         Err(e) => tracing::warn!(cycle = plan.cycle, "{e}"),
                     }
                 }
-                if controller.plan_cycle().is_some()
+                if !controller.awaits_plan()
                     && let Some(state) = unplanned.take()
                 {
-                    answered = Some(answer(&state, &mut controller, &mut commands)?);
+                    answered = Some(answer(&state, &mut controller, &mut commands, &mut status)?);
                 }
             }
             if wake.is(&on_state) {
@@ -153,16 +166,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         }
                         lockstep.advance_to(stamp_ns);
                         // The machine waits for the cycle's plan rather than stepping on
-                        // holds, so every run starts its cycle at the same step.
-                        if controller.plan_cycle().is_none() {
+                        // holds (or over the truck), so every run starts each cycle at
+                        // the same step.
+                        if controller.awaits_plan() {
                             if unplanned.is_none() {
-                                tracing::info!("waiting for a plan");
+                                tracing::info!(phase = ?controller.phase(), "waiting for a plan");
                             }
+                            status.offer(&controller, stamp_ns)?;
                             unplanned = Some(state);
                             continue;
                         }
                     }
-                    answered = Some(answer(&state, &mut controller, &mut commands)?);
+                    answered = Some(answer(&state, &mut controller, &mut commands, &mut status)?);
                 }
             }
             Ok(())
@@ -180,5 +195,40 @@ fn run(args: &Args) -> anyhow::Result<()> {
             );
             Ok(())
         }
+    }
+}
+
+/// Publishes the controller's status on each change of cycle or phase and every
+/// [`STATUS_EVERY`] steps.
+struct StatusOut {
+    publisher: Publisher<ControllerStatus>,
+    last: Option<(u64, CyclePhase)>,
+    since_last: u32,
+}
+
+/// Steps between two unchanged statuses (100 ms at 1 kHz).
+const STATUS_EVERY: u32 = 100;
+
+impl StatusOut {
+    fn offer(&mut self, controller: &Controller, stamp_ns: u64) -> anyhow::Result<()> {
+        let now = (controller.plan_cycle().unwrap_or(0), controller.phase());
+        self.since_last += 1;
+        if self.last == Some(now) && self.since_last < STATUS_EVERY {
+            return Ok(());
+        }
+        if self.last.map(|(_, p)| p) != Some(now.1) {
+            tracing::info!(cycle = now.0, phase = ?now.1, "phase");
+        }
+        self.last = Some(now);
+        self.since_last = 0;
+        let status = ControllerStatus {
+            cycle: now.0,
+            phase: now.1,
+            plan_elapsed_s: controller.plan_elapsed_s().unwrap_or(0.0),
+            holds: controller.stats().holds,
+            ..Default::default()
+        };
+        self.publisher.publish(status, stamp_ns)?;
+        Ok(())
     }
 }

@@ -17,8 +17,9 @@
 //! in realtime, machine time (the newest state stamp) in lockstep. The frames sent to the
 //! simulator carry the stamp of the state they answer (the lockstep simulator steps on
 //! it). In lockstep the machine waits for the loop, so a command that finds no lease
-//! covering its step waits for the supervisor's next one (up to [`LEASE_WAIT`] of wall
-//! time, then it is answered with a stop frame), and there is no silence stop: machine
+//! covering its step (or the supervisor still starting) waits for the supervisor's next
+//! lease (up to [`LEASE_WAIT`] of wall time, then it is answered with a stop frame), and
+//! there is no silence stop: machine
 //! time does not pass without an answer. A step the simulator offers again is answered
 //! from the state already published for it.
 
@@ -37,11 +38,10 @@ use exc_can::{
 };
 use exc_messages::{CanFrameBatch, Header, JointCommand, MachineState, Name, channels};
 
-const LEASE_DISABLED: Decision = Decision::Stop(StopReason::LeaseDisabled);
-
 /// How long, in lockstep, a command waits for a lease covering its step before the step
-/// is answered with a stop frame (a supervisor this late is gone or stuck).
-const LEASE_WAIT: Duration = Duration::from_millis(100);
+/// is answered with a stop frame: the supervisor's heartbeat deadline (config/
+/// supervisor.toml); a supervisor this late is gone or stuck.
+const LEASE_WAIT: Duration = Duration::from_millis(350);
 
 #[derive(Parser)]
 #[command(
@@ -178,11 +178,13 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     let mut last_command_ns = clock.now_ns();
     // Lockstep: the step (its stamp) whose command waits for a lease, since when.
     let mut waiting: Option<(u64, Instant)> = None;
-    let lease_missing = |d: Decision| {
-        matches!(
-            d,
-            Decision::Stop(StopReason::NoLease | StopReason::LeaseExpired)
-        )
+    // The latest lease enables; one ever did (before that, a disabled lease is the
+    // supervisor starting up, not a halt: in lockstep the machine waits for it).
+    let (mut lease_enabled, mut ever_enabled) = (false, false);
+    let lease_missing = |d: Decision, ever_enabled: bool| match d {
+        Decision::Stop(StopReason::NoLease | StopReason::LeaseExpired) => true,
+        Decision::Stop(StopReason::LeaseDisabled) => !ever_enabled,
+        _ => false,
     };
     let mut frames = Vec::new();
     let mut failure = None;
@@ -206,17 +208,20 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 Ok(state)
             };
             if wake.is(&on_lease) {
-                let was_disabled = out.writer.decide(clock.now_ns()) == LEASE_DISABLED;
+                let mut halted = false;
                 while let Some(lease) = leases.receive()? {
+                    halted |= lease_enabled && !lease.enabled;
+                    lease_enabled = lease.enabled;
+                    ever_enabled |= lease.enabled;
                     out.writer.set_lease(&lease, clock.now_ns());
                 }
                 // A halt is answered at once: the current step gets a stop frame.
-                if !was_disabled && out.writer.decide(clock.now_ns()) == LEASE_DISABLED {
+                if halted {
                     waiting = None;
                     out.send(clock, last_state_stamp)?;
                 }
                 if let Some((stamp_ns, _)) = waiting
-                    && !lease_missing(out.writer.decide(clock.now_ns()))
+                    && !lease_missing(out.writer.decide(clock.now_ns()), ever_enabled)
                 {
                     waiting = None;
                     out.send(clock, stamp_ns)?;
@@ -254,8 +259,13 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                     };
                     out.writer.set_command(&received, now);
                     last_command_ns = now;
-                    if lockstep_run && lease_missing(out.writer.decide(now)) {
-                        waiting = Some((command.header.stamp_ns, Instant::now()));
+                    if lockstep_run && lease_missing(out.writer.decide(now), ever_enabled) {
+                        // A step answered again (offered again) keeps its first wait.
+                        let stamp_ns = command.header.stamp_ns;
+                        let since = waiting
+                            .filter(|(s, _)| *s == stamp_ns)
+                            .map_or_else(Instant::now, |(_, t)| t);
+                        waiting = Some((stamp_ns, since));
                         continue;
                     }
                     waiting = None;

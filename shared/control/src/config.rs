@@ -21,6 +21,8 @@ pub struct ControlConfig {
     pub state: StateChecks,
     /// How the plan's clock follows the machine.
     pub tracking: Tracking,
+    /// Between cycles: to the truck, pour, back to the next start.
+    pub transfer: crate::TransferConfig,
 }
 
 /// How the plan's clock follows the machine.
@@ -142,6 +144,7 @@ impl ControlConfig {
             ));
         }
         positive("state.max_pressure_pa", s.max_pressure_pa)?;
+        self.transfer.validate()?;
         Ok(())
     }
 }

@@ -2,7 +2,8 @@
 
 use exc_dmp::{Coupling, DmpConfig, DmpState, TipDmp};
 use exc_messages::{
-    ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan, TipPose, TipWrench,
+    CyclePhase, ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan, TipPose,
+    TipWrench,
 };
 use exc_model::{ExcavatorModel, JointLimits, Kinematics};
 use exc_modulator::{ForcePattern, Modulator, ModulatorOutput};
@@ -12,6 +13,7 @@ use nalgebra::Vector3;
 use crate::ControlError;
 use crate::config::{ControlConfig, StateChecks};
 use crate::plan::tip_dmp_of;
+use crate::transfer::{JointMove, MAX_SETTLE_S, Stage, TransferConfig};
 
 /// Whether the modulator's coupling bends the plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -20,20 +22,6 @@ pub enum ControlMode {
     Nominal,
     /// The DMP bent by the force-pattern coupling (eq. 2.6, 3.1–3.2).
     Modulated,
-}
-
-/// Where the current cycle is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum CyclePhase {
-    /// No plan.
-    #[default]
-    Idle,
-    /// Following the plan, the bucket not yet in the ground.
-    Approach,
-    /// In contact: the pattern's time runs and the modulator acts.
-    Digging,
-    /// Past the pattern's end: the plan finishes without coupling.
-    Finishing,
 }
 
 /// Everything one step produced.
@@ -71,6 +59,10 @@ struct ActivePlan {
     coupling: [f64; 2],
     trajectory_slope_rad: f64,
     terrain_slope_rad: f64,
+    /// The bucket has been brought to the plan's start.
+    positioned: bool,
+    /// The plan's clock has reached its end: the transfer has begun.
+    finished: bool,
 }
 
 /// State checks → momentum observer → force-pattern modulator → DMP step → inverse
@@ -99,6 +91,11 @@ pub struct Controller {
     last_ref: Option<Vector3<f64>>,
     seq: u64,
     stats: ControlStats,
+    transfer: TransferConfig,
+    /// Joint angles over the truck, bucket curled (carry) and open (dump).
+    carry_rad: Vector3<f64>,
+    dump_rad: Vector3<f64>,
+    stage: Option<Stage>,
 }
 
 fn hold_name(reason: &str) -> Name {
@@ -129,6 +126,24 @@ impl Controller {
             origin: "dmp.toml".into(),
             reason: e.to_string(),
         })?;
+        let transfer = config.transfer;
+        let dump_rad = model
+            .kinematics
+            .inverse(&transfer.dump_tip.pose())
+            .map_err(|e| ControlError::Config {
+                origin: "control.toml".into(),
+                reason: format!("`transfer.dump_tip` cannot be reached: {e}"),
+            })?;
+        let carry_rad = Vector3::new(dump_rad[0], dump_rad[1], transfer.carry_bucket_rad);
+        if model.kinematics.limits.clamp(&carry_rad) != carry_rad {
+            return Err(ControlError::Config {
+                origin: "control.toml".into(),
+                reason: format!(
+                    "`transfer.carry_bucket_rad` = {} is outside the bucket's joint limits",
+                    transfer.carry_bucket_rad
+                ),
+            });
+        }
         Ok(Self {
             kinematics: model.kinematics,
             limits: model.kinematics.limits,
@@ -146,12 +161,22 @@ impl Controller {
             last_ref: None,
             seq: 0,
             stats: ControlStats::default(),
+            transfer,
+            carry_rad,
+            dump_rad,
+            stage: None,
         })
     }
 
-    /// Starts a cycle on `plan` from its beginning. An invalid or mismatched plan is
-    /// refused with the reason; the controller then holds until a good one arrives.
+    /// Starts a cycle on `plan` from its beginning: once a transfer in progress has poured,
+    /// the bucket returns to the plan's start (unless it is there already) and the plan
+    /// begins. An invalid or mismatched plan is refused with the reason; the controller
+    /// then holds until a good one arrives.
     pub fn set_plan(&mut self, plan: &NominalPlan) -> Result<(), ControlError> {
+        // A return under way was heading for the previous plan's start.
+        if matches!(self.stage, Some(Stage::Return { .. })) {
+            self.stage = None;
+        }
         match tip_dmp_of(plan, &self.dmp) {
             Ok(dmp) => {
                 self.plan = Some(ActivePlan {
@@ -163,6 +188,8 @@ impl Controller {
                     coupling: [0.0; 2],
                     trajectory_slope_rad: plan.trajectory_slope_rad,
                     terrain_slope_rad: plan.terrain_slope_rad,
+                    positioned: false,
+                    finished: false,
                 });
                 Ok(())
             }
@@ -176,6 +203,25 @@ impl Controller {
     /// The cycle of the plan being followed.
     pub fn plan_cycle(&self) -> Option<u64> {
         self.plan.as_ref().map(|p| p.cycle)
+    }
+
+    /// The phase now (as the next step would start it).
+    pub fn phase(&self) -> CyclePhase {
+        match (&self.stage, &self.plan) {
+            (Some(stage), _) => stage_phase(stage),
+            (None, None) => CyclePhase::Idle,
+            (None, Some(p)) if p.contact_at_s.is_some() => CyclePhase::Digging,
+            (None, Some(_)) => CyclePhase::Approach,
+        }
+    }
+
+    /// Nothing to do until a new plan arrives: none yet, or the cycle is done.
+    pub fn awaits_plan(&self) -> bool {
+        match (&self.stage, &self.plan) {
+            (_, None) => true,
+            (Some(Stage::Done { .. }), Some(p)) => p.finished,
+            _ => false,
+        }
     }
 
     /// Time along the plan (s): control steps followed, slowed while the bucket lags.
@@ -250,6 +296,9 @@ impl Controller {
             pattern_force_n: 0.0,
             feedback_ratio: 0.0,
         };
+        if let Some(out) = self.transfer_step(state, header, estimate) {
+            return out;
+        }
         let Some(plan) = self.plan.as_mut() else {
             return self.hold(state, header, "no plan", Some(estimate));
         };
@@ -311,38 +360,175 @@ impl Controller {
                 return self.hold(state, header, "plan pose unreachable", Some(estimate));
             }
         };
+        let limited = self.limits.clamp(&theta);
         if let Some(plan) = self.plan.as_mut() {
             plan.states = states;
             plan.elapsed_s += dt;
             plan.coupling = c;
         }
-        let limited = self.limits.clamp(&theta);
-        if limited != theta {
-            self.stats.joint_limited += 1;
-        }
         let rate = self
             .last_ref
             .map_or(Vector3::zeros(), |last| (limited - last) / dt);
+        // The plan is over: the load goes to the truck, the reference moving on as it was.
+        if let Some(plan) = self.plan.as_mut()
+            && plan.elapsed_s >= tau
+            && !plan.finished
+        {
+            plan.finished = true;
+            self.stage = Some(Stage::Raise(JointMove::leaving_at(
+                limited,
+                rate,
+                self.carry_rad,
+                self.transfer.raise_s,
+            )));
+        }
+        if limited != theta {
+            self.stats.joint_limited += 1;
+        }
         self.last_ref = Some(limited);
         self.hold_at = None;
+        let tip_ref = TipPose {
+            x_m: pose[0],
+            z_m: pose[1],
+            phi_rad: pose[2],
+        };
         ControlOutput {
-            command: JointCommand {
-                header,
-                state_seq: state.header.seq,
-                hold: false,
-                hold_reason: Name::EMPTY,
-                joint_angle_ref_rad: limited.into(),
-                joint_rate_ref_rad_s: rate.into(),
-                tip_ref: TipPose {
-                    x_m: pose[0],
-                    z_m: pose[1],
-                    phi_rad: pose[2],
-                },
-            },
+            command: following(header, state, limited, rate, tip_ref),
             estimate,
             modulation,
             phase,
             pattern_time_s,
+        }
+    }
+
+    /// The transfer between cycles, when one is under way (or a new plan's start must be
+    /// reached first): this step's output, or `None` when the plan is to be followed.
+    fn transfer_step(
+        &mut self,
+        state: &MachineState,
+        header: Header,
+        estimate: ForceEstimate,
+    ) -> Option<ControlOutput> {
+        let dt = self.step_s;
+        // A new plan starts where its DMP starts: return there once the pour is over.
+        let returning_to = match (&self.stage, &self.plan) {
+            (None | Some(Stage::Done { .. }), Some(plan)) if !plan.positioned => Some(
+                Vector3::new(plan.states[0].y, plan.states[1].y, plan.states[2].y),
+            ),
+            _ => None,
+        };
+        if let Some(start) = returning_to {
+            let pose = exc_model::TipPose::new(start[0], start[1], start[2]);
+            let Ok(target) = self.kinematics.inverse(&pose) else {
+                return Some(self.hold(state, header, "plan start unreachable", Some(estimate)));
+            };
+            let from = match (&self.stage, self.last_ref) {
+                (Some(Stage::Done { at }), _) => *at,
+                (_, Some(r)) => r,
+                (_, None) => Vector3::from(state.joint_angle_rad),
+            };
+            if (target - from).amax() <= self.transfer.arrive_tolerance_rad {
+                self.stage = None;
+                if let Some(plan) = self.plan.as_mut() {
+                    plan.positioned = true;
+                }
+            } else {
+                self.stage = Some(Stage::Return {
+                    to: JointMove::new(from, target, self.transfer.return_s),
+                    waited_s: 0.0,
+                });
+            }
+        }
+        let measured = Vector3::from(state.joint_angle_rad);
+        let tolerance = self.transfer.arrive_tolerance_rad;
+        let arrived = |at: &Vector3<f64>| (measured - at).amax() <= tolerance;
+        let (reference, phase) = match self.stage.as_mut()? {
+            Stage::Raise(m) => {
+                let r = m.step(dt);
+                if m.done() {
+                    self.stage = Some(Stage::Open(JointMove::new(
+                        r,
+                        self.dump_rad,
+                        self.transfer.open_s,
+                    )));
+                }
+                (r, CyclePhase::Dumping)
+            }
+            Stage::Open(m) => {
+                let r = m.step(dt);
+                if m.done() {
+                    self.stage = Some(Stage::Pour {
+                        at: m.target(),
+                        left_s: self.transfer.pour_s,
+                        waited_s: 0.0,
+                    });
+                }
+                (r, CyclePhase::Dumping)
+            }
+            Stage::Pour {
+                at,
+                left_s,
+                waited_s,
+            } => {
+                // The pour's time runs once the bucket is open (it lags its reference).
+                if arrived(at) || *waited_s >= MAX_SETTLE_S {
+                    *left_s -= dt;
+                } else {
+                    *waited_s += dt;
+                }
+                let at = *at;
+                if *left_s <= 0.5 * dt {
+                    self.stage = Some(Stage::Done { at });
+                }
+                (at, CyclePhase::Dumping)
+            }
+            Stage::Done { at } => (*at, CyclePhase::Done),
+            Stage::Return { to, waited_s } => {
+                let r = to.step(dt);
+                if to.done() {
+                    // The plan starts once the bucket is at its start.
+                    if arrived(&r) || *waited_s >= MAX_SETTLE_S {
+                        self.stage = None;
+                        if let Some(plan) = self.plan.as_mut() {
+                            plan.positioned = true;
+                        }
+                    } else {
+                        *waited_s += dt;
+                    }
+                }
+                (r, CyclePhase::Returning)
+            }
+        };
+        Some(self.follow(state, header, estimate, reference, phase))
+    }
+
+    /// A command to follow joint `reference` (clamped into the limits), no modulation.
+    fn follow(
+        &mut self,
+        state: &MachineState,
+        header: Header,
+        estimate: ForceEstimate,
+        reference: Vector3<f64>,
+        phase: CyclePhase,
+    ) -> ControlOutput {
+        let limited = self.limits.clamp(&reference);
+        let rate = self
+            .last_ref
+            .map_or(Vector3::zeros(), |last| (limited - last) / self.step_s);
+        self.last_ref = Some(limited);
+        self.hold_at = None;
+        let tip = self.kinematics.forward(&limited);
+        let tip_ref = TipPose {
+            x_m: tip.x_m,
+            z_m: tip.z_m,
+            phi_rad: tip.phi_rad,
+        };
+        ControlOutput {
+            command: following(header, state, limited, rate, tip_ref),
+            estimate,
+            modulation: ModulatorOutput::default(),
+            phase,
+            pattern_time_s: None,
         }
     }
 
@@ -401,11 +587,7 @@ impl Controller {
             None if measured.iter().all(|v| v.is_finite()) => self.limits.clamp(&measured),
             None => self.limits.clamp(&Vector3::zeros()),
         });
-        let phase = match &self.plan {
-            None => CyclePhase::Idle,
-            Some(p) if p.contact_at_s.is_some() => CyclePhase::Digging,
-            Some(_) => CyclePhase::Approach,
-        };
+        let phase = self.phase();
         let tip = self.kinematics.forward(&at);
         ControlOutput {
             command: JointCommand {
@@ -430,6 +612,34 @@ impl Controller {
             phase,
             pattern_time_s: None,
         }
+    }
+}
+
+/// A command that follows `refs` (rad) at `rate` (rad/s), answering `state`.
+fn following(
+    header: Header,
+    state: &MachineState,
+    refs: Vector3<f64>,
+    rate: Vector3<f64>,
+    tip_ref: TipPose,
+) -> JointCommand {
+    JointCommand {
+        header,
+        state_seq: state.header.seq,
+        hold: false,
+        hold_reason: Name::EMPTY,
+        joint_angle_ref_rad: refs.into(),
+        joint_rate_ref_rad_s: rate.into(),
+        tip_ref,
+    }
+}
+
+/// The phase a transfer stage reports.
+fn stage_phase(stage: &Stage) -> CyclePhase {
+    match stage {
+        Stage::Raise(_) | Stage::Open(_) | Stage::Pour { .. } => CyclePhase::Dumping,
+        Stage::Done { .. } => CyclePhase::Done,
+        Stage::Return { .. } => CyclePhase::Returning,
     }
 }
 
@@ -594,5 +804,72 @@ mod tests {
             elapsed > 0.5 && elapsed < 2.0,
             "plan clock {elapsed} s after 3 s"
         );
+    }
+
+    #[test]
+    fn after_the_plan_the_load_goes_to_the_truck_and_the_next_plan_starts_at_its_start() {
+        let (mut c, plan) = controller(ControlMode::Nominal);
+        let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let dump = model
+            .kinematics
+            .inverse(&config.transfer.dump_tip.pose())
+            .unwrap();
+        c.set_plan(&plan).unwrap();
+        // An arm that follows its references exactly.
+        let mut state = state_at_rest(0, [0.0; 3]);
+        let mut run = |c: &mut Controller, until: CyclePhase, k: &mut u64| {
+            let mut changes: Vec<(CyclePhase, u64)> = Vec::new();
+            loop {
+                assert!(*k < 40_000, "never reached {until:?}: {changes:?}");
+                state.header.seq = *k;
+                state.header.stamp_ns = *k * 1_000_000;
+                let out = c.step(&state);
+                assert!(!out.command.hold, "{}", out.command.hold_reason.as_str());
+                state.joint_angle_rad = out.command.joint_angle_ref_rad;
+                if changes.last().is_none_or(|(p, _)| *p != out.phase) {
+                    changes.push((out.phase, *k));
+                }
+                *k += 1;
+                if out.phase == until {
+                    return (changes, out);
+                }
+            }
+        };
+        let mut k = 0;
+        let (changes, done) = run(&mut c, CyclePhase::Done, &mut k);
+        let at = |phase| changes.iter().find(|(p, _)| *p == phase).map(|(_, k)| *k);
+        // The plan runs its 6.5 s, then raise, open and pour (the arm is there at once).
+        let dumping = at(CyclePhase::Dumping).unwrap();
+        assert!((6500..6600).contains(&dumping), "{changes:?}");
+        let t = config.transfer;
+        let transfer_steps = ((t.raise_s + t.open_s + t.pour_s) * 1000.0).round() as u64;
+        assert_eq!(
+            at(CyclePhase::Done).unwrap() - dumping,
+            transfer_steps,
+            "{changes:?}"
+        );
+        let held = Vector3::from(done.command.joint_angle_ref_rad);
+        assert!((held - dump).amax() < 1e-12, "{held} vs {dump}");
+        // Done is held until the next plan, here 0.5 m deeper.
+        let (changes, out) = run(&mut c, CyclePhase::Done, &mut k);
+        assert_eq!(changes, vec![(CyclePhase::Done, k - 1)]);
+        assert_eq!(Vector3::from(out.command.joint_angle_ref_rad), held);
+        let mut next = plan;
+        next.cycle = 2;
+        next.dims[1].start -= 0.5;
+        next.dims[1].goal -= 0.5;
+        c.set_plan(&next).unwrap();
+        let (changes, out) = run(&mut c, CyclePhase::Approach, &mut k);
+        assert_eq!(changes[0].0, CyclePhase::Returning);
+        let return_steps = (t.return_s * 1000.0).round() as u64;
+        assert_eq!(changes[1].1 - changes[0].1, return_steps, "{changes:?}");
+        // The plan begins where its DMP starts.
+        let start = model
+            .kinematics
+            .forward(&Vector3::from(out.command.joint_angle_ref_rad));
+        assert!((start.x_m - next.dims[0].start).abs() < 0.01, "{start:?}");
+        assert!((start.z_m - next.dims[1].start).abs() < 0.01, "{start:?}");
+        assert_eq!(c.plan_cycle(), Some(2));
     }
 }

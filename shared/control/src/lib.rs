@@ -8,6 +8,8 @@
 //!   once per sample. It holds, saying why, on an invalid state or plan.
 //! * [`ControlConfig`] — `config/control.toml`.
 //! * [`plan`] — a demonstrated path imitated into a `NominalPlan` message and back.
+//! * [`TransferConfig`] — between cycles, the load carried to the truck and poured, and
+//!   the bucket returned to the next plan's start.
 //!
 //! What it is not: it does no I/O, reads no clock, and decides nothing about safety: the
 //! supervisor (`exc-supervisor`) judges the estimate it publishes, and the sensor driver
@@ -16,9 +18,12 @@
 mod config;
 mod controller;
 pub mod plan;
+mod transfer;
 
 pub use config::{ControlConfig, ModulationConfig, StateChecks, Tracking};
-pub use controller::{ControlMode, ControlOutput, ControlStats, Controller, CyclePhase};
+pub use controller::{ControlMode, ControlOutput, ControlStats, Controller};
+pub use exc_messages::CyclePhase;
+pub use transfer::{PoseConfig, TransferConfig};
 
 /// A configuration, plan or pattern the controller cannot use.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

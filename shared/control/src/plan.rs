@@ -82,6 +82,41 @@ pub fn trajectory_slope_rad(poses: &[[f64; 3]]) -> f64 {
     if sxx < 1e-12 { 0.0 } else { (sxz / sxx).atan() }
 }
 
+/// `plan` moved `dz_m` up (negative: down), for ground that has been dug or filled since
+/// it was made. Start and goal move together, so the forcing term, scaled by their
+/// difference, is unchanged: the whole path moves rigidly.
+pub fn shifted_up(plan: &NominalPlan, dz_m: f64) -> NominalPlan {
+    let mut out = *plan;
+    out.dims[1].start += dz_m;
+    out.dims[1].goal += dz_m;
+    out
+}
+
+/// Fewest scan points over a footprint for [`surface_z_m`] to answer.
+pub const MIN_SURFACE_POINTS: usize = 20;
+
+/// The median height (m) of the scan points `(x, z)` (machine frame) whose x lies in
+/// `[x_from_m, x_to_m]`: the ground under a plan's footprint as the LiDAR sees it. None
+/// with fewer than [`MIN_SURFACE_POINTS`] finite points there.
+pub fn surface_z_m(
+    points: impl IntoIterator<Item = (f64, f64)>,
+    x_from_m: f64,
+    x_to_m: f64,
+) -> Option<f64> {
+    let (lo, hi) = (x_from_m.min(x_to_m), x_from_m.max(x_to_m));
+    let mut z: Vec<f64> = points
+        .into_iter()
+        .filter(|(x, z)| x.is_finite() && z.is_finite() && (lo..=hi).contains(x))
+        .map(|(_, z)| z)
+        .collect();
+    if z.len() < MIN_SURFACE_POINTS {
+        return None;
+    }
+    let mid = z.len() / 2;
+    let (_, median, _) = z.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(*median)
+}
+
 /// The three DMPs of a plan message, checked: it must be valid, use the controller's τ,
 /// α_s and basis size, and carry finite numbers.
 pub fn tip_dmp_of(plan: &NominalPlan, dmp: &DmpConfig) -> Result<TipDmp, ControlError> {
@@ -194,6 +229,39 @@ mod tests {
         assert!(
             imitate_plan(&times[..2], &poses[..2], &config, 0.0, Header::default(), 1).is_err()
         );
+    }
+
+    #[test]
+    fn a_shifted_plan_follows_the_same_path_lower() {
+        let (times, poses) = demo();
+        let config = DmpConfig::default();
+        let plan = imitate_plan(&times, &poses, &config, 0.0, Header::default(), 1).unwrap();
+        let low = shifted_up(&plan, -0.45);
+        let (a, b) = (
+            tip_dmp_of(&plan, &config).unwrap(),
+            tip_dmp_of(&low, &config).unwrap(),
+        );
+        let (mut sa, mut sb) = (a.start_state(), b.start_state());
+        for _ in 0..6500 {
+            let ya = a.step(&mut sa, 1e-3, [exc_dmp::Coupling::NONE; 3]);
+            let yb = b.step(&mut sb, 1e-3, [exc_dmp::Coupling::NONE; 3]);
+            assert!((yb[0] - ya[0]).abs() < 1e-9 && (yb[2] - ya[2]).abs() < 1e-9);
+            assert!(
+                (yb[1] - ya[1] + 0.45).abs() < 1e-9,
+                "{} vs {}",
+                yb[1],
+                ya[1]
+            );
+        }
+    }
+
+    #[test]
+    fn the_surface_is_the_median_of_the_points_over_the_footprint() {
+        let mut points: Vec<(f64, f64)> = (0..100).map(|k| (4.0 + 0.05 * k as f64, -2.4)).collect();
+        // Outliers and points outside the footprint do not move it.
+        points.extend([(6.0, 5.0), (6.1, f64::NAN), (12.0, 0.0), (1.0, -9.0)]);
+        assert_eq!(surface_z_m(points.iter().copied(), 8.5, 4.6), Some(-2.4));
+        assert_eq!(surface_z_m(points[..10].iter().copied(), 4.0, 9.0), None);
     }
 
     #[test]

@@ -300,6 +300,8 @@ pub fn run_cycle(
         sim.apply_commands(&commands);
         sim.step()?;
 
+        // The cycle ends at the weighing: 0.5 m above the ground after digging, reached at
+        // the latest while the load is raised for the truck after the plan's end.
         let weighed = meter.after_step(&sim);
         if weighed && mode != Mode::OpenLoop {
             break;

@@ -8,8 +8,9 @@ use std::fmt;
 use std::marker::PhantomData;
 
 use crate::{
-    CanFrameBatch, EnableLease, ForceEstimate, Heartbeat, JointCommand, MachineState, Message,
-    NominalPlan, RecorderStatus, SimGroundTruth, SupervisorStatus, TerrainFeatures,
+    CanFrameBatch, ControllerStatus, EnableLease, ForceEstimate, Heartbeat, JointCommand,
+    MachineState, Message, NominalPlan, RecorderStatus, SimGroundTruth, SupervisorStatus,
+    TerrainFeatures,
 };
 
 /// Environment variable that sets the service prefix of a process set.
@@ -62,6 +63,8 @@ pub const NOMINAL_PLAN: Channel<NominalPlan> = Channel::new("nominal_plan", 1.0)
 pub const JOINT_COMMAND: Channel<JointCommand> = Channel::new("joint_command", 1000.0);
 /// Observer estimate and modulator state (controller).
 pub const FORCE_ESTIMATE: Channel<ForceEstimate> = Channel::new("force_estimate", 1000.0);
+/// Cycle and phase (controller).
+pub const CONTROLLER_STATUS: Channel<ControllerStatus> = Channel::new("controller/status", 100.0);
 /// Supervisor state and halt reason.
 pub const SUPERVISOR_STATUS: Channel<SupervisorStatus> = Channel::new("supervisor/status", 100.0);
 /// Enable lease for the sensor driver's actuator output.
@@ -96,6 +99,8 @@ pub enum ChannelKind {
     JointCommand,
     /// [`ForceEstimate`]
     ForceEstimate,
+    /// [`ControllerStatus`]
+    ControllerStatus,
     /// [`SupervisorStatus`]
     SupervisorStatus,
     /// [`EnableLease`]
@@ -141,6 +146,7 @@ pub const ALL: &[ChannelInfo] = &[
     info(&NOMINAL_PLAN, ChannelKind::NominalPlan),
     info(&JOINT_COMMAND, ChannelKind::JointCommand),
     info(&FORCE_ESTIMATE, ChannelKind::ForceEstimate),
+    info(&CONTROLLER_STATUS, ChannelKind::ControllerStatus),
     info(&SUPERVISOR_STATUS, ChannelKind::SupervisorStatus),
     info(&ENABLE_LEASE, ChannelKind::EnableLease),
     info(&HEARTBEAT, ChannelKind::Heartbeat),
@@ -271,6 +277,10 @@ macro_rules! with_message_type {
             }
             __Kind::ForceEstimate => {
                 type $T = $crate::ForceEstimate;
+                $body
+            }
+            __Kind::ControllerStatus => {
+                type $T = $crate::ControllerStatus;
                 $body
             }
             __Kind::SupervisorStatus => {

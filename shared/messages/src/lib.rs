@@ -81,6 +81,7 @@ impl_message!(
     NominalPlan,
     JointCommand,
     ForceEstimate,
+    ControllerStatus,
     SupervisorStatus,
     EnableLease,
     Heartbeat,

@@ -25,6 +25,7 @@ fn sizes_and_alignment_are_as_documented() {
         align_of::<JointCommand>(),
         align_of::<ForceEstimate>(),
         align_of::<SupervisorStatus>(),
+        align_of::<ControllerStatus>(),
         align_of::<EnableLease>(),
         align_of::<Heartbeat>(),
         align_of::<SimGroundTruth>(),

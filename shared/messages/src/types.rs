@@ -484,6 +484,50 @@ pub struct SupervisorStatus {
     pub max_force_n: f64,
 }
 
+/// Where the controller is in a digging cycle.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+#[type_name("exc.CyclePhase")]
+pub enum CyclePhase {
+    /// No plan.
+    #[default]
+    Idle,
+    /// Moving the bucket to the plan's start (from the truck, or wherever it was).
+    Returning,
+    /// Following the plan, the bucket not yet in the ground.
+    Approach,
+    /// In contact: the pattern's time runs and the modulator acts.
+    Digging,
+    /// Past the pattern's end: the plan finishes without coupling.
+    Finishing,
+    /// The plan is over: carrying the load to the truck, opening the bucket, pouring.
+    Dumping,
+    /// The cycle is complete: holding over the truck until the next plan.
+    Done,
+}
+
+/// What the controller is doing, on every change and every 100 ms.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("exc.ControllerStatus")]
+pub struct ControllerStatus {
+    /// Common header; the stamp is the machine state's it answered.
+    pub header: Header,
+    /// The cycle of the plan in hand (0 with none).
+    pub cycle: u64,
+    /// The phase of that cycle.
+    pub phase: CyclePhase,
+    /// Time along the plan (s; slowed while the bucket lags).
+    pub plan_elapsed_s: f64,
+    /// Steps held since the controller started.
+    pub holds: u64,
+}
+
 /// Permission for the sensor driver to forward actuator commands until `valid_until_ns`.
 #[repr(C)]
 #[derive(
@@ -567,8 +611,12 @@ pub struct SimGroundTruth {
     pub cylinder_force_n: [f64; 3],
     /// Soil in the bucket.
     pub bucket_soil_kg: f64,
-    /// Soil spilled from the bucket so far this cycle.
+    /// Soil spilled from the bucket so far (since the simulator started).
     pub spilled_soil_kg: f64,
+    /// Soil poured into the truck so far (since the simulator started).
+    pub dumped_soil_kg: f64,
+    /// Height of the terrain under the tip now (m, machine frame): the ground as dug.
+    pub ground_z_m: f64,
     /// Tipping moment lifts the base.
     pub base_lifted: bool,
     /// Horizontal force beyond ground friction drags the base.

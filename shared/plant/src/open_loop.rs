@@ -215,7 +215,7 @@ impl CycleMeter {
         let moved_kg = (self.volume_before_m3 - plant.terrain().volume_m3(self.datum_m))
             * sim.soil_density_kg_per_m3();
         report.mass_balance_error =
-            (moved_kg - ledger.in_bucket_kg).abs() / ledger.removed_kg.max(1.0);
+            (moved_kg - ledger.in_bucket_kg - ledger.dumped_kg).abs() / ledger.removed_kg.max(1.0);
         report
     }
 }

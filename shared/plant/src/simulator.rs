@@ -318,6 +318,8 @@ impl Simulator {
             cylinder_force_n: arm.cylinder_force_n.into(),
             bucket_soil_kg: truth.bucket_soil_kg,
             spilled_soil_kg: truth.spilled_soil_kg,
+            dumped_soil_kg: truth.dumped_soil_kg,
+            ground_z_m: self.plant.terrain().height_at_m(truth.tip.x),
             base_lifted: truth.base_lifted,
             base_dragged: truth.base_dragged,
             cylinder_stalled: arm.stalled,

@@ -18,6 +18,18 @@ use crate::terrain::{ContactParameters, Terrain};
 /// Soil may heap in the bucket up to this multiple of the SAE heaped volume before it
 /// spills (DESIGN §8: "up to ≈ 160 %"; estimate).
 pub const SPILL_LIMIT_OF_HEAPED: f64 = 1.6;
+/// The bucket pours while its opening faces at least this far below the horizontal
+/// (estimate: loose soil slides out of a steel bucket tilted past ≈ 20°, about the
+/// soil-steel friction angle).
+pub const POUR_TILT_RAD: f64 = 0.35;
+/// Time for a bucket full to its spill limit to pour out (estimate: ≈ 1 s for a
+/// 2 m³ bucket, as operators' dump times).
+pub const POUR_TIME_S: f64 = 1.0;
+/// Height of the truck's rim above the ground the machine stands on (estimate: the
+/// loading height of a 30–40 t dump truck, ≈ 3.2 m). The planar model has no swing: soil
+/// poured with the tip above the rim goes into the truck (out of the arm's plane);
+/// poured lower, it falls on the ground under the tip.
+pub const TRUCK_RIM_HEIGHT_M: f64 = 3.2;
 /// Cutting-edge (lip) thickness for the penetration term (DESIGN §8: 0.03–0.04 m).
 pub const LIP_THICKNESS_M: f64 = 0.035;
 /// Length of the bucket floor the load rests on, for the surcharge it puts on the cut
@@ -98,6 +110,8 @@ pub struct PlantTruth {
     pub bucket_soil_kg: f64,
     /// Soil spilled so far.
     pub spilled_soil_kg: f64,
+    /// Soil poured into the truck so far.
+    pub dumped_soil_kg: f64,
     /// Cut depth below the current surface at the tip (0 above ground).
     pub cut_depth_m: f64,
     /// The base lifts (tipping moment beyond what its weight holds).
@@ -111,8 +125,10 @@ pub struct PlantTruth {
 pub struct SoilLedger {
     /// Taken from the terrain by the cutting edge.
     pub removed_kg: f64,
-    /// Put back on the terrain by spilling.
+    /// Put back on the terrain by spilling (or pouring below the truck's rim).
     pub returned_kg: f64,
+    /// Poured into the truck.
+    pub dumped_kg: f64,
     /// In the bucket now.
     pub in_bucket_kg: f64,
 }
@@ -232,6 +248,32 @@ impl Plant {
     /// Soil in the bucket when it is full to the spill limit.
     pub fn spill_limit_kg(&self) -> f64 {
         self.spill_limit_kg
+    }
+
+    /// Pours soil out of a bucket whose opening faces down past [`POUR_TILT_RAD`]: into
+    /// the truck above [`TRUCK_RIM_HEIGHT_M`], else onto the ground under the tip. The
+    /// opening's normal is the pin → tip direction turned back by 90°, (sin φ, −cos φ):
+    /// it faces the machine at φ = −π/2 and up when the bucket is curled (φ ≈ −3.9).
+    fn pour(&mut self, phi_rad: f64, tip: Point2<f64>, dt_s: f64) -> Result<(), PlantError> {
+        let opening_z = -phi_rad.cos();
+        if self.ledger.in_bucket_kg <= 0.0 || opening_z > -POUR_TILT_RAD.sin() {
+            return Ok(());
+        }
+        let kg = (self.spill_limit_kg / POUR_TIME_S * dt_s).min(self.ledger.in_bucket_kg);
+        if tip.y >= self.ground_z_m + TRUCK_RIM_HEIGHT_M {
+            self.ledger.dumped_kg += kg;
+            self.ledger.in_bucket_kg -= kg;
+        } else {
+            let placed_m3 = self
+                .terrain
+                .deposit(tip.x - 0.3, tip.x + 0.3, kg / self.soil.density_kg_per_m3)
+                .map_err(|e| PlantError::Diverged(format!("terrain deposit: {e}")))?;
+            let placed_kg = placed_m3 * self.soil.density_kg_per_m3;
+            self.ledger.returned_kg += placed_kg;
+            // The volume's round trip may leave −1e-17 kg: an empty bucket is empty.
+            self.ledger.in_bucket_kg = (self.ledger.in_bucket_kg - placed_kg).max(0.0);
+        }
+        Ok(())
     }
 
     /// Soil (and obstacle) force on the bucket at the tip, for the current state.
@@ -461,6 +503,7 @@ impl Plant {
             self.ledger.returned_kg += placed_kg;
             self.ledger.in_bucket_kg -= placed_kg;
         }
+        self.pour(new_pose.phi_rad, new_tip, dt_s)?;
         self.last_tip = new_tip;
         let (along, across) = self.payload_com;
         self.arm
@@ -493,10 +536,100 @@ impl Plant {
             arm: arm_step,
             bucket_soil_kg: self.ledger.in_bucket_kg,
             spilled_soil_kg: self.ledger.returned_kg,
+            dumped_soil_kg: self.ledger.dumped_kg,
             cut_depth_m: depth,
             base_lifted: lifted,
             base_dragged: dragged,
         };
         Ok(&self.truth)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::soil::SoilPresets;
+    use crate::terrain::TerrainGrid;
+    use exc_model::TipPose;
+    use std::path::Path;
+
+    fn config(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config")
+            .join(name)
+    }
+
+    /// A plant holding `theta` with `load_kg` in the bucket, on flat ground.
+    fn holding(tip: TipPose, load_kg: f64) -> Plant {
+        let params = MachineParams::load(config("excavator.toml")).unwrap();
+        let soils = SoilPresets::load(&config("soil.toml")).unwrap();
+        let grid = TerrainGrid {
+            x_min_m: 2.0,
+            x_max_m: 12.0,
+            cell_m: 0.05,
+            width_m: params.bucket.width_m,
+        };
+        let ground = -params.machine.boom_foot_height_m;
+        let terrain = Terrain::flat(&grid, ground).unwrap();
+        let model = exc_model::ExcavatorModel::new(&params).unwrap();
+        let theta = model.kinematics.inverse(&tip).unwrap();
+        let mut plant = Plant::new(
+            &params,
+            soils.get("clay").unwrap(),
+            terrain,
+            ContactParameters::default(),
+            theta,
+        )
+        .unwrap();
+        plant.ledger.removed_kg = load_kg;
+        plant.ledger.in_bucket_kg = load_kg;
+        plant
+    }
+
+    fn hold_for(plant: &mut Plant, seconds: f64) {
+        let theta = plant.arm().theta();
+        for _ in 0..(seconds / 1e-3).round() as usize {
+            plant.step(&theta, &Vector3::zeros(), 1e-3).unwrap();
+        }
+    }
+
+    #[test]
+    fn an_opened_bucket_above_the_rim_pours_into_the_truck_and_a_curled_one_keeps_its_load() {
+        // Curled (opening up), 2 m above the ground: nothing leaves.
+        let mut curled = holding(TipPose::new(4.0, 0.0, -3.2), 3000.0);
+        hold_for(&mut curled, 1.0);
+        assert_eq!(curled.ledger().in_bucket_kg, 3000.0);
+        // Opened, tip 0.4 m above the rim (ground −2 m, rim 3.2 m above it).
+        let mut open = holding(TipPose::new(9.5, 1.6, -0.7), 3000.0);
+        hold_for(&mut open, 0.2);
+        let poured = 3000.0 - open.ledger().in_bucket_kg;
+        let rate = open.spill_limit_kg() / POUR_TIME_S;
+        assert!(
+            (poured - 0.2 * rate).abs() < 0.01 * rate,
+            "{poured} vs {rate}/s"
+        );
+        hold_for(&mut open, 3.0);
+        let ledger = open.ledger();
+        assert_eq!(ledger.in_bucket_kg, 0.0);
+        assert!((ledger.dumped_kg - 3000.0).abs() < 1e-6, "{ledger:?}");
+        assert_eq!(ledger.returned_kg, 0.0);
+        assert!((open.truth().dumped_soil_kg - 3000.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn poured_below_the_rim_the_soil_lands_on_the_ground_under_the_tip() {
+        let mut low = holding(TipPose::new(9.5, -0.5, -0.7), 2000.0);
+        let before = low.terrain().volume_m3(-100.0);
+        hold_for(&mut low, 3.0);
+        let ledger = low.ledger();
+        assert_eq!(ledger.dumped_kg, 0.0);
+        assert!(ledger.in_bucket_kg < 1e-6, "{ledger:?}");
+        let added_m3 = low.terrain().volume_m3(-100.0) - before;
+        let density = low.soil.density_kg_per_m3;
+        assert!((added_m3 * density - 2000.0).abs() < 1.0, "{added_m3} m³");
+        // Under the tip, not elsewhere.
+        let x = low.truth().tip.x;
+        assert!(low.terrain().height_at_m(x) > -2.0 + 0.01);
+        assert_eq!(low.terrain().height_at_m(x + 1.5), -2.0);
     }
 }

@@ -3,14 +3,12 @@
 //!
 //! The set (default `config/sim.toml`) is started as `exc launch` starts it, under a fresh
 //! service prefix, with the run's `--scenario`, `--clock` and `--record` given to the
-//! processes that take them. The cycle's numbers come from the channels, as a log reader
-//! would compute them: payload when the tip is first 0.5 m above the original ground after
-//! touching the soil, peak contact force, lift / drag / stall episodes (counted by the
-//! plant's own `EpisodeCounter`), depth below the original ground, the estimate against the pattern
-//! and against the truth. The run exits 0 when every cycle finished, 1 with the reason when
-//! the supervisor halted, 2 on bad input.
+//! processes that take them. Each cycle's numbers come from the channels, as a log reader
+//! would compute them ([`meter`]), and its line is printed when the controller reports it
+//! done. The run exits 0 when every cycle finished, 1 with the reason when the supervisor
+//! halted, 2 on bad input.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -21,10 +19,16 @@ use serde_json::json;
 use exc_bus::{Bus, ClockMode, ServicePrefix};
 use exc_messages::{HaltReason, SupervisorState, channels};
 use exc_plant::scenario::Scenario;
-use exc_plant::world::EpisodeCounter;
 
 use crate::InputError;
 use crate::launch;
+
+mod meter;
+use meter::{CycleNumbers, RunMeter};
+
+/// Most cycles one run digs: ten cuts of ≈ 0.45 m make a 4.5 m trench, within the
+/// machine's ≈ 7 m digging depth (config/excavator.toml).
+const MAX_CYCLES: u32 = 10;
 
 /// The process set digs N cycles.
 #[derive(clap::Args)]
@@ -32,7 +36,7 @@ pub struct Args {
     /// The process set.
     #[arg(long, default_value = "config/sim.toml")]
     config: PathBuf,
-    /// Cycles to dig (the plant cannot dump its bucket yet: 1).
+    /// Cycles to dig: each returns to the (lowered) taught start, digs, pours into the truck.
     #[arg(long, default_value_t = 1)]
     cycles: u32,
     /// `realtime` (the simulator at 1 kHz) or `lockstep` (as fast as the set exchanges).
@@ -63,62 +67,11 @@ fn set_flag(args: &mut Vec<String>, flag: &str, value: &str) {
     }
 }
 
-/// How many unpaired samples of each side are kept (4 s at 1 kHz).
-const UNPAIRED: usize = 4000;
-
-impl Meter {
-    fn pair_truth(&mut self, stamp_ns: u64, force: (f64, f64)) {
-        match self.estimated.remove(&stamp_ns) {
-            Some(estimate) => self.add_observer_error(estimate, force),
-            None => keep(&mut self.external, stamp_ns, force),
-        }
-    }
-
-    fn pair_estimate(&mut self, stamp_ns: u64, estimate: (f64, f64)) {
-        match self.external.remove(&stamp_ns) {
-            Some(force) => self.add_observer_error(estimate, force),
-            None => keep(&mut self.estimated, stamp_ns, estimate),
-        }
-    }
-
-    fn add_observer_error(&mut self, (ex, ez): (f64, f64), (x, z): (f64, f64)) {
-        self.observer_sq.0 += (ex - x).powi(2) + (ez - z).powi(2);
-        self.observer_sq.1 += 1;
-    }
-}
-
-fn keep(unpaired: &mut BTreeMap<u64, (f64, f64)>, stamp_ns: u64, force: (f64, f64)) {
-    unpaired.insert(stamp_ns, force);
-    while unpaired.len() > UNPAIRED {
-        unpaired.pop_first();
-    }
-}
-
-/// What one cycle measured, from the channels.
-#[derive(Default)]
-struct Meter {
-    engaged: bool,
-    weighed: Option<(f64, f64)>,
-    /// The stamp of the ground-truth sample at which the payload was weighed.
-    weighed_stamp_ns: Option<u64>,
-    peak_force_n: f64,
-    max_depth_m: f64,
-    episodes: [EpisodeCounter; 3],
-    /// True external tip force `(x, z)` (N) by stamp, waiting for its estimate, and
-    /// estimates waiting for their truth: the two channels arrive in either order.
-    external: BTreeMap<u64, (f64, f64)>,
-    estimated: BTreeMap<u64, (f64, f64)>,
-    observer_sq: (f64, usize),
-    pattern_sq: (f64, usize),
-    last_time_s: f64,
-    soil_kg: f64,
-}
-
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
-    if args.cycles != 1 {
+    if args.cycles == 0 || args.cycles > MAX_CYCLES {
         return Err(InputError(format!(
-            "--cycles {}: only 1 cycle can be dug so far (the simulated machine cannot dump \
-             its bucket and return yet)",
+            "--cycles {}: must be in 1..={MAX_CYCLES} (each digs the trench deeper by about \
+             the cut's depth)",
             args.cycles
         ))
         .into());
@@ -172,63 +125,39 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS)?;
     let beats = bus.subscriber(&channels::HEARTBEAT)?;
 
-    let terrain = scenario.terrain.clone();
+    let controller_statuses = bus.subscriber(&channels::CONTROLLER_STATUS)?;
     // A cycle whose tip never rises 0.5 m above the ground (a plan made for other ground)
     // is weighed when the plan and its overtime are over, as `exc sim` does.
-    let end_step = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
+    let weigh_by_steps = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
+    let mut meter = RunMeter::new(scenario.terrain.clone(), weigh_by_steps);
+    let wanted = args.cycles as usize;
     let started = Instant::now();
-    let mut meter = Meter::default();
     let mut halt: Option<(HaltReason, String)> = None;
     let mut misses: HashMap<String, u64> = HashMap::new();
+    let mut printed = 0;
+    let rated_kg = exc_model::MachineParams::load(config_dir.join("excavator.toml"))?
+        .bucket
+        .rated_load_kg;
+    let soils = exc_plant::soil::SoilPresets::load(&config_dir.join("soil.toml"))?;
+    let density = soils.get(&scenario.soil.preset)?.density_kg_per_m3;
+    let report = Report {
+        scenario: &scenario.name,
+        seed: scenario.seed,
+        mode: &args.mode,
+        clock,
+        rated_kg,
+        json: args.json,
+    };
     let mut watch = || -> anyhow::Result<Option<ExitCode>> {
+        // Statuses first: a cycle's `Done` splits the truth that follows it.
+        while let Some(s) = controller_statuses.receive()? {
+            meter.on_status(&s);
+        }
         while let Some(t) = truth.receive()? {
-            // The cycle ends at its weighing, as in `exc sim`.
-            if meter.weighed_stamp_ns.is_some() {
-                continue;
-            }
-            // Machine time from the step count (realtime stamps are CLOCK_MONOTONIC).
-            let time_s = t.step as f64 * 1e-3;
-            let dt_s = time_s - meter.last_time_s;
-            meter.last_time_s = time_s;
-            meter.soil_kg = t.bucket_soil_kg;
-            let force = t.contact.force_norm_n();
-            meter.peak_force_n = meter.peak_force_n.max(force);
-            meter.engaged |= force > 0.0;
-            let depth = terrain.ground_z_at_m(t.tip.x_m) - t.tip.z_m;
-            meter.max_depth_m = meter.max_depth_m.max(depth);
-            let stalled = t.cylinder_stalled.iter().any(|s| *s);
-            for (edge, on) in
-                meter
-                    .episodes
-                    .iter_mut()
-                    .zip([t.base_lifted, t.base_dragged, stalled])
-            {
-                edge.update(on, dt_s);
-            }
-            let overtime = t.step >= end_step;
-            if meter.weighed.is_none() && (meter.engaged && -depth >= 0.5 || overtime) {
-                meter.weighed = Some((t.bucket_soil_kg, time_s));
-                meter.weighed_stamp_ns = Some(t.header.stamp_ns);
-            }
-            meter.pair_truth(
-                t.header.stamp_ns,
-                (t.external.force_x_n, t.external.force_z_n),
-            );
+            meter.on_truth(&t);
         }
         while let Some(e) = estimates.receive()? {
-            // Estimates of the steps before the weighing (the one answering the step that
-            // reached it has been published before that step was made).
-            let after = meter
-                .weighed_stamp_ns
-                .is_some_and(|w| e.header.stamp_ns >= w);
-            if !e.valid || after {
-                continue;
-            }
-            meter.pair_estimate(e.header.stamp_ns, (e.tip.force_x_n, e.tip.force_z_n));
-            if e.pattern_force_n > 0.0 {
-                meter.pattern_sq.0 += (e.force_norm_n - e.pattern_force_n).powi(2);
-                meter.pattern_sq.1 += 1;
-            }
+            meter.on_estimate(&e);
         }
         while let Some(h) = beats.receive()? {
             misses.insert(
@@ -236,99 +165,141 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 h.deadline_misses + h.loop_overruns,
             );
         }
+        // Each cycle's line as soon as it is done.
+        let finished = meter.finished();
+        for numbers in finished.iter().take(wanted).skip(printed) {
+            report.cycle(numbers, None);
+            printed += 1;
+        }
         if let Some(s) = statuses.latest()?
             && s.state == SupervisorState::Halted
         {
             halt = Some((s.halt_reason, s.halt_detail.as_str().to_owned()));
             return Ok(Some(ExitCode::FAILURE));
         }
-        if meter.weighed.is_some() {
-            return Ok(Some(ExitCode::SUCCESS));
-        }
-        Ok(None)
+        Ok((printed >= wanted).then_some(ExitCode::SUCCESS))
     };
     let code = launch::supervise_with(&set, &prefix_text, &heartbeats, None, &mut watch)?;
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
 
-    let rated_kg = exc_model::MachineParams::load(config_dir.join("excavator.toml"))?
-        .bucket
-        .rated_load_kg;
-    let (payload_kg, cycle_s) = meter.weighed.unwrap_or((meter.soil_kg, meter.last_time_s));
-    let [lift, drag, stall] = meter.episodes.map(|e| e.episodes);
-    let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
-    let halted = halt.as_ref().is_some_and(|(r, _)| *r != HaltReason::None);
-    let halt_reason = halt
-        .as_ref()
-        .filter(|(r, _)| *r != HaltReason::None)
-        .map(|(r, _)| exc_supervisor::reason_name(*r));
-    let finished = meter.weighed.is_some();
-    let cycle = json!({
-        "cycle": 1,
-        "scenario": scenario.name,
-        "mode": args.mode,
-        "seed": scenario.seed,
-        "payload_t": payload_kg / 1000.0,
-        "fill_ratio": payload_kg / rated_kg,
-        "cycle_s": cycle_s,
-        "peak_force_n": meter.peak_force_n,
-        "overload_events": lift + drag + stall,
-        "lift_events": lift,
-        "drag_events": drag,
-        "stall_events": stall,
-        "halted": halted,
-        "halt_reason": halt_reason,
-        "force_rmse_n": rms(meter.pattern_sq),
-        "observer_rmse_n": rms(meter.observer_sq),
-        "max_depth_m": meter.max_depth_m,
-        "mass_balance_error": null,
-        "wall_ms": wall_ms,
-    });
-    let soils = exc_plant::soil::SoilPresets::load(&config_dir.join("soil.toml"))?;
-    let density = soils.get(&scenario.soil.preset)?.density_kg_per_m3;
-    let m3_per_h = if finished && cycle_s > 0.0 {
-        payload_kg / density / cycle_s * 3600.0
+    let mut cycles = meter.finished();
+    cycles.truncate(wanted);
+    // A run that stopped early reports the cycle it was in.
+    if cycles.len() < wanted {
+        let current = meter.current();
+        report.cycle(&current, halt.as_ref());
+    }
+    let total_kg: f64 = cycles.iter().map(|c| c.payload_kg).sum();
+    let total_s: f64 = cycles.iter().map(|c| c.total_cycle_s).sum();
+    let m3_per_h = if total_s > 0.0 {
+        total_kg / density / total_s * 3600.0
     } else {
         0.0
     };
     let deadline_misses: u64 = misses.values().sum();
-    let summary = json!({
-        "summary": true,
-        "cycles": u32::from(finished),
-        "total_payload_t": if finished { payload_kg / 1000.0 } else { 0.0 },
-        "m3_per_h": m3_per_h,
-        "deadline_misses": deadline_misses,
-        "halted": halted,
-    });
+    let halted = halt.as_ref().is_some_and(|(r, _)| *r != HaltReason::None);
     if args.json {
-        println!("{cycle}");
-        println!("{summary}");
+        println!(
+            "{}",
+            json!({
+                "summary": true,
+                "cycles": cycles.len(),
+                "total_payload_t": total_kg / 1000.0,
+                "total_dumped_t": cycles.iter().map(|c| c.dumped_kg).sum::<f64>() / 1000.0,
+                "m3_per_h": m3_per_h,
+                "deadline_misses": deadline_misses,
+                "halted": halted,
+                "wall_ms": wall_ms,
+            })
+        );
     } else {
         println!(
-            "cycle 1 ({}, {}): payload {:.2} t ({:.0} % of rated), {:.2} s, peak force {:.0} kN, \
-             overloads {} (lift {lift}, drag {drag}, stall {stall}), max depth {:.2} m{}",
-            scenario.name,
-            clock,
-            payload_kg / 1000.0,
-            100.0 * payload_kg / rated_kg,
-            cycle_s,
-            meter.peak_force_n / 1e3,
-            lift + drag + stall,
-            meter.max_depth_m,
+            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{}",
+            cycles.len(),
+            total_kg / 1000.0,
+            m3_per_h,
             match &halt {
-                Some((HaltReason::None, why)) => format!(", {why}"),
-                Some((reason, detail)) => format!(
+                Some((reason, detail)) if *reason != HaltReason::None => format!(
                     ", HALTED: {} ({detail})",
                     exc_supervisor::reason_name(*reason)
                 ),
-                None => String::new(),
+                _ => String::new(),
             }
-        );
-        println!(
-            "summary: {} of 1 cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses",
-            u32::from(finished),
-            if finished { payload_kg / 1000.0 } else { 0.0 },
-            m3_per_h
         );
     }
     Ok(code)
+}
+
+/// How a run prints its cycles.
+struct Report<'a> {
+    scenario: &'a str,
+    seed: u64,
+    mode: &'a str,
+    clock: &'a str,
+    rated_kg: f64,
+    json: bool,
+}
+
+impl Report<'_> {
+    /// One cycle's line (JSON: the fields of `exc sim` plus `cycle`, DESIGN §14).
+    fn cycle(&self, c: &CycleNumbers, halt: Option<&(HaltReason, String)>) {
+        let [lift, drag, stall] = c.episodes;
+        let reason = halt
+            .filter(|(r, _)| *r != HaltReason::None)
+            .map(|(r, _)| exc_supervisor::reason_name(*r));
+        if self.json {
+            println!(
+                "{}",
+                json!({
+                    "cycle": c.cycle,
+                    "scenario": self.scenario,
+                    "mode": self.mode,
+                    "seed": self.seed,
+                    "payload_t": c.payload_kg / 1000.0,
+                    "fill_ratio": c.payload_kg / self.rated_kg,
+                    "cycle_s": c.cycle_s,
+                    "total_cycle_s": c.total_cycle_s,
+                    "dumped_t": c.dumped_kg / 1000.0,
+                    "peak_force_n": c.peak_force_n,
+                    "overload_events": lift + drag + stall,
+                    "lift_events": lift,
+                    "drag_events": drag,
+                    "stall_events": stall,
+                    "halted": reason.is_some(),
+                    "halt_reason": reason,
+                    "force_rmse_n": c.force_rmse_n,
+                    "observer_rmse_n": c.observer_rmse_n,
+                    "max_depth_m": c.max_depth_m,
+                    "mass_balance_error": null,
+                    "finished": c.finished,
+                })
+            );
+        } else {
+            println!(
+                "cycle {} ({}, {}): payload {:.2} t ({:.0} % of rated) at {:.2} s, {:.2} t to \
+                 the truck, cycle {:.1} s, peak force {:.0} kN, overloads {} (lift {lift}, \
+                 drag {drag}, stall {stall}), trench {:.2} m deep{}",
+                c.cycle,
+                self.scenario,
+                self.clock,
+                c.payload_kg / 1000.0,
+                100.0 * c.payload_kg / self.rated_kg,
+                c.cycle_s,
+                c.dumped_kg / 1000.0,
+                c.total_cycle_s,
+                c.peak_force_n / 1e3,
+                lift + drag + stall,
+                c.max_depth_m,
+                match halt {
+                    Some((HaltReason::None, why)) => format!(", {why}"),
+                    Some((reason, detail)) => format!(
+                        ", HALTED: {} ({detail})",
+                        exc_supervisor::reason_name(*reason)
+                    ),
+                    None if !c.finished => ", unfinished".to_owned(),
+                    None => String::new(),
+                }
+            );
+        }
+    }
 }
