@@ -78,21 +78,12 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
 
     // Kill the controller: the supervisor halts (silent or dead), the lease stops, and the
     // driver's frames say stop.
+    while to_machine.receive().unwrap().is_some() {}
     let killed = Instant::now();
     controller.signal(libc::SIGKILL);
-    let halted = loop {
-        assert!(
-            killed.elapsed() < Duration::from_secs(10),
-            "no halt after the kill"
-        );
-        if let Some(s) = statuses.latest().unwrap()
-            && s.state == SupervisorState::Halted
-        {
-            break s;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    };
-    let detected = killed.elapsed();
+    let (halted, detected, safe) = halt_and_stop(&statuses, &to_machine, killed, true);
+    let safe = safe.unwrap();
+    assert!(safe < Duration::from_millis(500), "{safe:?}");
     assert!(
         matches!(
             halted.halt_reason,
@@ -102,22 +93,20 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
         halted.halt_reason
     );
     println!(
-        "controller killed: {:?} ({}) after {:.0} ms",
+        "kill -9 controller: {:?} ({}) detected after {:.0} ms, stop frame to the machine \
+         after {:.0} ms",
         halted.halt_reason,
         halted.halt_detail.as_str(),
-        detected.as_secs_f64() * 1e3
+        detected.as_secs_f64() * 1e3,
+        safe.as_secs_f64() * 1e3
     );
-    // The driver's frames now say stop (no lease, no command).
+    // The last frame the machine got says stop; without a controller nothing answers the
+    // next steps, so in lockstep the machine is not stepped on.
     std::thread::sleep(Duration::from_millis(50));
     let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    let batch = to_machine
-        .latest()
-        .unwrap()
-        .expect("stop frames keep coming");
-    let frame = batch.frames.as_slice()[0];
-    let decoded = dbc.decode(&frame).unwrap();
-    let enable = decoded.get(excavator::signal::ENABLE).unwrap();
-    assert!(!excavator::is_enabled(enable), "enable = {enable}");
+    while let Some(batch) = to_machine.receive().unwrap() {
+        assert!(is_stop(&dbc, &batch), "a frame after the halt follows");
+    }
 }
 
 #[test]
@@ -206,78 +195,142 @@ fn the_driver_replays_a_candump_log_into_machine_state() {
     }
 }
 
-/// Runs the lockstep set with `sim_sets` given to the simulator and returns the halt.
-fn halt_with_sim_fault(name: &str, sim_sets: &[&str]) -> (exc_messages::SupervisorStatus, f64) {
+/// Waits, from a fault at `since`, for the supervisor's halt and (with `stop_expected`) the
+/// first stop frame to the machine; returns the halt, its detection time and the time to
+/// that safe state (wall clock).
+fn halt_and_stop(
+    statuses: &exc_bus::Subscriber<exc_messages::SupervisorStatus>,
+    to_machine: &exc_bus::Subscriber<exc_messages::CanFrameBatch>,
+    since: Instant,
+    stop_expected: bool,
+) -> (exc_messages::SupervisorStatus, Duration, Option<Duration>) {
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
+    let (mut halted, mut safe) = (None, None);
+    while halted.is_none() || (stop_expected && safe.is_none()) {
+        assert!(
+            since.elapsed() < Duration::from_secs(10),
+            "no halt and stop"
+        );
+        while let Some(batch) = to_machine.receive().unwrap() {
+            if safe.is_none() && is_stop(&dbc, &batch) {
+                safe = Some(since.elapsed());
+            }
+        }
+        if halted.is_none()
+            && let Some(s) = statuses.latest().unwrap()
+            && s.state == SupervisorState::Halted
+        {
+            halted = Some((s, since.elapsed()));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let (status, detected) = halted.unwrap();
+    (status, detected, safe)
+}
+
+/// Whether a batch to the machine carries a stop frame.
+fn is_stop(dbc: &exc_can::Dbc, batch: &exc_messages::CanFrameBatch) -> bool {
+    batch.frames.as_slice().iter().any(|frame| {
+        let decoded = dbc.decode(frame).unwrap();
+        !excavator::is_enabled(decoded.get(excavator::signal::ENABLE).unwrap())
+    })
+}
+
+/// Runs the lockstep set with a sensor fault from machine time `fault_s` (`faults.KEY`
+/// of the scenario) and returns the halt and the machine time from the fault to the
+/// first stop frame sent to the machine (the safe state).
+fn halt_with_sim_fault(
+    name: &str,
+    fault_key: &str,
+    fault_s: f64,
+) -> (exc_messages::SupervisorStatus, f64) {
     let prefix = unique_prefix(name);
     let config = workspace().join("config");
     let config = config.to_str().unwrap();
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
     let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
     let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-    let mut sim_args = vec!["--config", config, "--clock", "lockstep"];
-    for set in sim_sets {
-        sim_args.extend(["--set", set]);
-    }
+    let fault = format!("faults.{fault_key}={fault_s}");
     let lockstep = ["--config", config, "--clock", "lockstep"];
+    let mut sim_args = lockstep.to_vec();
+    sim_args.extend(["--set", &fault]);
     let _procs = [
         Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
         Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
-        Proc::start(
-            &binary("exc-controller"),
-            &["--config", config, "--clock", "lockstep"],
-            &prefix,
-        ),
-        Proc::start(
-            &binary("exc-sensor-driver"),
-            &["--config", config, "--clock", "lockstep"],
-            &prefix,
-        ),
+        Proc::start(&binary("exc-controller"), &lockstep, &prefix),
+        Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
         Proc::start(&binary("exc-sim"), &sim_args, &prefix),
     ];
     let deadline = Instant::now() + Duration::from_secs(60);
-    let mut machine_s = 0.0;
-    let halted = loop {
-        assert!(Instant::now() < deadline, "{name}: no halt");
-        while let Some(t) = truth.receive().unwrap() {
-            machine_s = t.header.stamp_ns as f64 * 1e-9;
+    let (mut halted, mut safe_s) = (None, None);
+    while halted.is_none() || safe_s.is_none() {
+        assert!(Instant::now() < deadline, "{name}: no halt and stop");
+        while let Some(batch) = to_machine.receive().unwrap() {
+            let at_s = batch.header.stamp_ns as f64 * 1e-9;
+            if safe_s.is_none() && at_s >= fault_s && is_stop(&dbc, &batch) {
+                safe_s = Some(at_s - fault_s);
+            }
         }
         if let Some(s) = statuses.latest().unwrap()
             && s.state == SupervisorState::Halted
         {
-            break s;
+            halted.get_or_insert(s);
         }
-        std::thread::sleep(Duration::from_millis(5));
-    };
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (halted, safe_s) = (halted.unwrap(), safe_s.unwrap());
+    // Stop frames keep coming for the steps after.
     std::thread::sleep(Duration::from_millis(50));
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
     let batch = to_machine.latest().unwrap().expect("frames after the halt");
-    let decoded = dbc.decode(&batch.frames.as_slice()[0]).unwrap();
-    let enable = decoded.get(excavator::signal::ENABLE).unwrap();
-    assert!(!excavator::is_enabled(enable), "{name}: enable = {enable}");
-    println!(
-        "{name}: {:?} ({}), machine time ≈ {machine_s:.3} s at the halt",
-        halted.halt_reason,
-        halted.halt_detail.as_str()
+    assert!(
+        is_stop(&dbc, &batch),
+        "{name}: a frame after the halt follows"
     );
-    (halted, machine_s)
+    println!(
+        "{name}: {:?} ({}); safe state (stop frame to the machine) {:.1} ms of machine time \
+         after the fault",
+        halted.halt_reason,
+        halted.halt_detail.as_str(),
+        safe_s * 1e3
+    );
+    (halted, safe_s)
 }
 
 #[test]
 fn corrupt_pressure_checksums_halt_as_invalid_data() {
-    let (status, _) = halt_with_sim_fault("set-checksum", &["faults.checksum_from_s=0.5"]);
+    let (status, safe_s) = halt_with_sim_fault("set-checksum", "checksum_from_s", 0.5);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
     assert!(
         status.halt_detail.as_str().contains("pressure"),
         "{}",
         status.halt_detail.as_str()
     );
+    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
+}
+
+/// Machine time within which a sensor fault ends in stop frames: the decoder's error
+/// window and the supervisor's 5 ms invalid-data tolerance are ≈ 20 ms together
+/// (measured 16–22 ms); a step or two of the exchange on top.
+const SENSOR_FAULT_TO_SAFE_S: f64 = 0.05;
+
+#[test]
+fn out_of_sequence_imu_counters_halt_as_invalid_data() {
+    let (status, safe_s) = halt_with_sim_fault("set-counter", "counter_skip_from_s", 0.5);
+    assert_eq!(status.halt_reason, HaltReason::InvalidData);
+    assert!(
+        status.halt_detail.as_str().contains("joint"),
+        "{}",
+        status.halt_detail.as_str()
+    );
+    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
 }
 
 #[test]
 fn silent_sensors_halt_as_invalid_data() {
-    let (status, _) = halt_with_sim_fault("set-silence", &["faults.silence_from_s=0.5"]);
+    let (status, safe_s) = halt_with_sim_fault("set-silence", "silence_from_s", 0.5);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
+    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
 }
 
 /// Starts the lockstep set, lets it dig, SIGKILLs `victim`, and returns the halt and the
@@ -289,6 +342,7 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
     let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
     let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
+    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
     let lockstep = ["--config", config, "--clock", "lockstep"];
     let procs = [
         (
@@ -319,32 +373,34 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
         std::thread::sleep(Duration::from_millis(5));
     }
     let (_, proc) = procs.iter().find(|(n, _)| *n == victim).unwrap();
+    while to_machine.receive().unwrap().is_some() {}
     let killed = Instant::now();
     proc.signal(libc::SIGKILL);
-    let halted = loop {
-        assert!(
-            killed.elapsed() < Duration::from_secs(10),
-            "{victim}: no halt"
-        );
-        if let Some(s) = statuses.latest().unwrap()
-            && s.state == SupervisorState::Halted
-        {
-            break s;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let detected = killed.elapsed();
-    // Safe state: the machine no longer follows — in lockstep it is not stepped on.
+    // Without the driver nothing reaches the machine: in lockstep it is not stepped on
+    // (a real machine's valve controller stops on the missing commands).
+    let driverless = victim == "sensor-driver";
+    let (halted, detected, safe) = halt_and_stop(&statuses, &to_machine, killed, !driverless);
     std::thread::sleep(Duration::from_millis(100));
     while let Some(t) = truth.receive().unwrap() {
         step = t.step;
     }
+    let safe_text = match safe {
+        Some(t) => format!(
+            "stop frame to the machine after {:.0} ms",
+            t.as_secs_f64() * 1e3
+        ),
+        None => "no frames: the machine is not stepped".to_owned(),
+    };
     println!(
-        "kill -9 {victim}: {:?} ({}) after {:.0} ms, machine at step {step}",
+        "kill -9 {victim}: {:?} ({}) detected after {:.0} ms, {safe_text}; machine at step {step}",
         halted.halt_reason,
         halted.halt_detail.as_str(),
         detected.as_secs_f64() * 1e3
     );
+    if !driverless {
+        let safe = safe.unwrap();
+        assert!(safe < Duration::from_millis(500), "{victim}: {safe:?}");
+    }
     (halted, detected, step)
 }
 
@@ -367,4 +423,270 @@ fn killing_the_planner_or_the_driver_halts_the_set() {
         status.halt_reason
     );
     assert!(detected < Duration::from_millis(500), "{detected:?}");
+}
+
+/// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`.
+fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
+    let lockstep = ["--config", config, "--clock", "lockstep"];
+    vec![
+        Proc::start(&binary("exc-supervisor"), &lockstep, prefix),
+        Proc::start(&binary("exc-planner"), &["--config", config], prefix),
+        Proc::start(&binary("exc-controller"), &lockstep, prefix),
+        Proc::start(&binary("exc-sensor-driver"), &lockstep, prefix),
+        Proc::start(&binary("exc-sim"), &lockstep, prefix),
+    ]
+}
+
+/// A copy of the shipped configuration with `supervisor.toml`'s `from` replaced by `to`.
+fn config_with(dir: &std::path::Path, from: &str, to: &str) -> String {
+    let shipped = workspace().join("config");
+    let copy = dir.join("config");
+    copy_dir(&shipped, &copy);
+    let path = copy.join("supervisor.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(from), "{from}");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    copy.to_str().unwrap().to_owned()
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+#[test]
+fn an_estimated_force_over_the_limit_stops_the_machine_at_the_next_step() {
+    // The shipped limit (300 kN) is above this cycle's estimate (≈ 143 kN peak): 100 kN.
+    let dir = tempfile::tempdir().unwrap();
+    let config = config_with(
+        dir.path(),
+        "force_limit_n = 300000.0",
+        "force_limit_n = 100000.0",
+    );
+    let prefix = unique_prefix("set-force");
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let estimates = bus.subscriber(&channels::FORCE_ESTIMATE).unwrap();
+    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
+    let _set = start_set(&prefix, &config);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (mut crossed_ns, mut stop_ns, mut halted) = (None, None, None);
+    while halted.is_none() || stop_ns.is_none() {
+        assert!(Instant::now() < deadline, "no force halt");
+        while let Some(e) = estimates.receive().unwrap() {
+            if crossed_ns.is_none() && e.valid && e.force_norm_n > 100e3 {
+                crossed_ns = Some(e.header.stamp_ns);
+            }
+        }
+        while let Some(batch) = to_machine.receive().unwrap() {
+            if let Some(c) = crossed_ns
+                && stop_ns.is_none()
+                && batch.header.stamp_ns >= c
+                && is_stop(&dbc, &batch)
+            {
+                stop_ns = Some(batch.header.stamp_ns);
+            }
+        }
+        if let Some(s) = statuses.latest().unwrap()
+            && s.state == SupervisorState::Halted
+        {
+            halted.get_or_insert(s);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let halted = halted.unwrap();
+    assert_eq!(halted.halt_reason, HaltReason::ForceOverload);
+    let (crossed, stop) = (crossed_ns.unwrap(), stop_ns.unwrap());
+    // The estimate over the limit answers step k; the machine gets a stop frame for a step
+    // within one control period or two of it (the lease follows each state).
+    let steps = (stop - crossed) / 1_000_000;
+    println!(
+        "force over the limit: {:?} ({}); stop frame {steps} step(s) after the estimate crossed",
+        halted.halt_reason,
+        halted.halt_detail.as_str()
+    );
+    assert!(steps <= 2, "{steps} steps");
+}
+
+#[test]
+fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
+    let prefix = unique_prefix("set-reset");
+    let config = workspace().join("config");
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
+    let mut requests = bus.publisher(&channels::SUPERVISOR_REQUEST).unwrap();
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
+    let _set = start_set(&prefix, config.to_str().unwrap());
+    // The newest status (statuses come every 10 ms; `latest` takes what is waiting).
+    let last = std::cell::Cell::new(None);
+    let status = || {
+        if let Some(s) = statuses.latest().unwrap() {
+            last.set(Some(s));
+        }
+        last.get()
+    };
+    let state = || status().map(|s: exc_messages::SupervisorStatus| s.state);
+    let wait = |what: &str, done: &dyn Fn() -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !done() {
+            assert!(Instant::now() < deadline, "never {what}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    wait("enabled", &|| state() == Some(SupervisorState::Enabled));
+    // An operator's stop: halted, stop frames.
+    let stop = exc_messages::SupervisorRequest {
+        action: exc_messages::SupervisorAction::Stop,
+        detail: exc_messages::Name::new("test"),
+        ..Default::default()
+    };
+    while state() != Some(SupervisorState::Halted) {
+        requests.publish(stop, 0).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let halted = status().unwrap();
+    assert_eq!(halted.halt_reason, HaltReason::Requested);
+    assert!(halted.halt_detail.as_str().contains("test"));
+    // Latched: still halted a while later.
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(state(), Some(SupervisorState::Halted));
+    // exc reset clears it; the supervisor re-enables and the machine follows again.
+    let output = std::process::Command::new(binary("exc"))
+        .args(["reset"])
+        .env(channels::PREFIX_ENV, &prefix)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.starts_with("reset: the supervisor is "), "{stdout}");
+    wait("enabled again", &|| {
+        state() == Some(SupervisorState::Enabled)
+    });
+    while to_machine.receive().unwrap().is_some() {}
+    wait("following again", &|| {
+        to_machine
+            .receive()
+            .unwrap()
+            .is_some_and(|batch| !is_stop(&dbc, &batch))
+    });
+    // A second reset has nothing to clear.
+    let output = std::process::Command::new(binary("exc"))
+        .args(["reset"])
+        .env(channels::PREFIX_ENV, &prefix)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&output.stdout).starts_with("not halted"));
+}
+
+#[test]
+fn a_killed_recorder_stops_nothing_and_its_log_keeps_the_run_up_to_the_kill() {
+    let prefix = unique_prefix("set-recorder");
+    let config = workspace().join("config");
+    let dir = tempfile::tempdir().unwrap();
+    let (killed_log, fixed) = (
+        dir.path().join("killed.mcap"),
+        dir.path().join("fixed.mcap"),
+    );
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
+    let mut requests = bus.publisher(&channels::SUPERVISOR_REQUEST).unwrap();
+    let record = |out: &std::path::Path| {
+        let recorder = Proc::start(
+            &binary("exc-recorder"),
+            &["--out", out.to_str().unwrap(), "--flush-ms", "200"],
+            &prefix,
+        );
+        assert!(exc_system_tests::eventually(
+            Duration::from_secs(10),
+            || out.exists()
+        ));
+        recorder
+    };
+    let recorder = record(&killed_log);
+    let _set = start_set(&prefix, config.to_str().unwrap());
+    let step_now = |at_least: u64| {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut step = 0;
+        while step < at_least {
+            assert!(Instant::now() < deadline, "the machine stopped at {step}");
+            while let Some(t) = truth.receive().unwrap() {
+                step = t.step;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        step
+    };
+    let before = step_now(1000);
+    recorder.signal(libc::SIGKILL);
+    // The recorder is not critical: the set digs on, enabled.
+    let after = step_now(before + 1000);
+    let status = statuses.latest().unwrap();
+    assert!(
+        status.is_none_or(|s| s.state == SupervisorState::Enabled),
+        "{status:?}"
+    );
+    println!("kill -9 recorder: no halt; the machine went on from step {before} to {after}");
+    let output = std::process::Command::new(binary("exc"))
+        .args(["recover"])
+        .args([&killed_log, &fixed])
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let read = exc_record::read_log(&std::fs::read(&fixed).unwrap()).unwrap();
+    let states = read.topic("/machine_state").count();
+    // Flushed every 200 ms: at most that much is lost of the ≥ 1000 steps before the kill.
+    assert!(states > 500, "{states} states recovered");
+    assert!(read.topic("/supervisor/status").count() > 0);
+
+    // A halt, recorded by a new recorder, is in its log with its reason.
+    let mut recorder = record(&dir.path().join("halt.mcap"));
+    std::thread::sleep(Duration::from_millis(300));
+    let stop = exc_messages::SupervisorRequest {
+        action: exc_messages::SupervisorAction::Stop,
+        detail: exc_messages::Name::new("test"),
+        ..Default::default()
+    };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while statuses
+        .latest()
+        .unwrap()
+        .is_none_or(|s| s.state != SupervisorState::Halted)
+    {
+        assert!(Instant::now() < deadline, "no halt");
+        requests.publish(stop, 0).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    recorder.signal(libc::SIGTERM);
+    recorder
+        .wait_for(Duration::from_secs(10))
+        .expect("recorder ends");
+    let read = exc_record::read_log(&std::fs::read(dir.path().join("halt.mcap")).unwrap()).unwrap();
+    assert_eq!(read.truncated, None);
+    let halted = read
+        .topic("/supervisor/status")
+        .find(|m| m.json["state"] == "halted")
+        .expect("the halt is in the log");
+    assert_eq!(halted.json["halt_reason"], "requested");
+    assert!(
+        halted.json["halt_detail"]
+            .as_str()
+            .unwrap()
+            .contains("test")
+    );
 }

@@ -163,6 +163,6 @@ fn a_frozen_state_stream_halts_as_stale() {
 fn an_estimated_force_over_the_limit_halts_at_once() {
     let (status, detected) = halt_after("sup-force", |k, set| set.step(k, None, false, 400e3));
     assert_eq!(status.halt_reason, HaltReason::ForceOverload);
-    assert!(status.halt_detail.as_str().contains("400 kN"));
+    assert!(status.halt_detail.as_str().contains("400.0 kN"));
     assert!(detected < Duration::from_millis(100), "{detected:?}");
 }

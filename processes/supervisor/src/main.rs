@@ -19,7 +19,7 @@ use anyhow::Context;
 use clap::Parser;
 
 use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
-use exc_messages::{SupervisorState, channels};
+use exc_messages::{SupervisorAction, SupervisorState, channels};
 use exc_supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, parse_mode};
 
 /// How often the critical processes' pids are checked.
@@ -76,6 +76,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let heartbeats = bus.subscriber(&channels::HEARTBEAT)?;
     let states = bus.subscriber(&channels::MACHINE_STATE)?;
     let estimates = bus.subscriber(&channels::FORCE_ESTIMATE)?;
+    let requests = bus.subscriber(&channels::SUPERVISOR_REQUEST)?;
     let mut leases = bus.publisher(&channels::ENABLE_LEASE)?;
     let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
 
@@ -84,6 +85,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let on_heartbeat = process.on_data(&heartbeats)?;
     let on_state = process.on_data(&states)?;
     let on_estimate = process.on_data(&estimates)?;
+    let on_request = process.on_data(&requests)?;
     let node_check = process.every(NODE_CHECK)?;
     // The pid each critical process last reported in its heartbeat.
     let mut pids: Vec<Option<u32>> = vec![None; critical.len()];
@@ -115,6 +117,23 @@ fn run(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_estimate) {
                 while let Some(e) = estimates.receive()? {
                     supervisor.on_estimate(&e, now);
+                }
+            }
+            if wake.is(&on_request) {
+                while let Some(r) = requests.receive()? {
+                    let who = r.header.source.as_str();
+                    match r.action {
+                        SupervisorAction::Reset => {
+                            let was = supervisor.status().halt_reason;
+                            supervisor.reset();
+                            tracing::info!(by = who, cleared = ?was, "reset");
+                        }
+                        SupervisorAction::Stop => {
+                            let detail = format!("{who}: {}", r.detail.as_str());
+                            supervisor.request_stop(&detail, now);
+                        }
+                        SupervisorAction::None => {}
+                    }
                 }
             }
             if wake.is(&node_check) {

@@ -9,8 +9,8 @@ use std::marker::PhantomData;
 
 use crate::{
     CanFrameBatch, ControllerStatus, EnableLease, ForceEstimate, Heartbeat, JointCommand,
-    MachineState, Message, NominalPlan, RecorderStatus, SimGroundTruth, SupervisorStatus,
-    TerrainFeatures,
+    MachineState, Message, NominalPlan, RecorderStatus, SimGroundTruth, SupervisorRequest,
+    SupervisorStatus, TerrainFeatures,
 };
 
 /// Environment variable that sets the service prefix of a process set.
@@ -65,6 +65,8 @@ pub const JOINT_COMMAND: Channel<JointCommand> = Channel::new("joint_command", 1
 pub const FORCE_ESTIMATE: Channel<ForceEstimate> = Channel::new("force_estimate", 1000.0);
 /// Cycle and phase (controller).
 pub const CONTROLLER_STATUS: Channel<ControllerStatus> = Channel::new("controller/status", 100.0);
+/// Requests to the supervisor (`exc reset`).
+pub const SUPERVISOR_REQUEST: Channel<SupervisorRequest> = Channel::new("supervisor/request", 10.0);
 /// Supervisor state and halt reason.
 pub const SUPERVISOR_STATUS: Channel<SupervisorStatus> = Channel::new("supervisor/status", 100.0);
 /// Enable lease for the sensor driver's actuator output.
@@ -101,6 +103,8 @@ pub enum ChannelKind {
     ForceEstimate,
     /// [`ControllerStatus`]
     ControllerStatus,
+    /// [`SupervisorRequest`]
+    SupervisorRequest,
     /// [`SupervisorStatus`]
     SupervisorStatus,
     /// [`EnableLease`]
@@ -147,6 +151,7 @@ pub const ALL: &[ChannelInfo] = &[
     info(&JOINT_COMMAND, ChannelKind::JointCommand),
     info(&FORCE_ESTIMATE, ChannelKind::ForceEstimate),
     info(&CONTROLLER_STATUS, ChannelKind::ControllerStatus),
+    info(&SUPERVISOR_REQUEST, ChannelKind::SupervisorRequest),
     info(&SUPERVISOR_STATUS, ChannelKind::SupervisorStatus),
     info(&ENABLE_LEASE, ChannelKind::EnableLease),
     info(&HEARTBEAT, ChannelKind::Heartbeat),
@@ -281,6 +286,10 @@ macro_rules! with_message_type {
             }
             __Kind::ControllerStatus => {
                 type $T = $crate::ControllerStatus;
+                $body
+            }
+            __Kind::SupervisorRequest => {
+                type $T = $crate::SupervisorRequest;
                 $body
             }
             __Kind::SupervisorStatus => {

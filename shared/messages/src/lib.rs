@@ -82,6 +82,7 @@ impl_message!(
     JointCommand,
     ForceEstimate,
     ControllerStatus,
+    SupervisorRequest,
     SupervisorStatus,
     EnableLease,
     Heartbeat,

@@ -26,6 +26,7 @@ fn sizes_and_alignment_are_as_documented() {
         align_of::<ForceEstimate>(),
         align_of::<SupervisorStatus>(),
         align_of::<ControllerStatus>(),
+        align_of::<SupervisorRequest>(),
         align_of::<EnableLease>(),
         align_of::<Heartbeat>(),
         align_of::<SimGroundTruth>(),

@@ -528,6 +528,39 @@ pub struct ControllerStatus {
     pub holds: u64,
 }
 
+/// What an operator or tool asks of the supervisor.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+#[type_name("exc.SupervisorAction")]
+pub enum SupervisorAction {
+    /// Nothing (a request with no action is ignored).
+    #[default]
+    None,
+    /// Clear a latched halt (`exc reset`): back to `Starting`, enabled again once every
+    /// check passes.
+    Reset,
+    /// Halt now (`Requested`, with the detail).
+    Stop,
+}
+
+/// A request to the supervisor (`exc reset`).
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("exc.SupervisorRequest")]
+pub struct SupervisorRequest {
+    /// Common header; `source` names who asks.
+    pub header: Header,
+    /// What is asked.
+    pub action: SupervisorAction,
+    /// Why (logged; the halt detail of a stop).
+    pub detail: Name,
+}
+
 /// Permission for the sensor driver to forward actuator commands until `valid_until_ns`.
 #[repr(C)]
 #[derive(

@@ -388,6 +388,14 @@ pub struct FaultSpec {
     pub checksum_from_s: f64,
     /// From this machine time (s), no sensor frames are sent at all.
     pub silence_from_s: f64,
+    /// From this machine time (s), every joint IMU frame's rolling counter skips one
+    /// value (as if every other frame were lost), its checksum still valid.
+    #[serde(default = "never")]
+    pub counter_skip_from_s: f64,
+}
+
+fn never() -> f64 {
+    -1.0
 }
 
 /// Which soil preset of `config/soil.toml`.
@@ -561,6 +569,7 @@ impl Default for Scenario {
             faults: FaultSpec {
                 checksum_from_s: -1.0,
                 silence_from_s: -1.0,
+                counter_skip_from_s: -1.0,
             },
         }
     }
@@ -677,6 +686,13 @@ impl Scenario {
         let f = &self.faults;
         check_range("faults.checksum_from_s", f.checksum_from_s, -1.0, 1e6, "s")?;
         check_range("faults.silence_from_s", f.silence_from_s, -1.0, 1e6, "s")?;
+        check_range(
+            "faults.counter_skip_from_s",
+            f.counter_skip_from_s,
+            -1.0,
+            1e6,
+            "s",
+        )?;
         check_range("sensors.lidar_noise_m", s.lidar_noise_m, 0.0, 1.0, "m")?;
         check_range("sensors.lidar_range_m", s.lidar_range_m, 1.0, 200.0, "m")?;
         check_range(

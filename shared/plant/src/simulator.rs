@@ -258,6 +258,28 @@ impl Simulator {
             frames.frames.clear();
             return;
         }
+        if f.counter_skip_from_s >= 0.0 && time_s >= f.counter_skip_from_s {
+            for frame in frames.frames.as_mut_slice() {
+                let Ok(decoded) = self.dbc.decode(frame) else {
+                    continue;
+                };
+                let message = decoded.message();
+                if !excavator::IMU_LINKS.contains(&message.name()) {
+                    continue;
+                }
+                // Re-encoded with the counter one further on: a valid frame out of sequence.
+                let (counter, checksum) = (message.counter_signal(), message.checksum_signal());
+                let values: Vec<(&str, f64)> = decoded
+                    .iter()
+                    .filter(|(s, _)| s.name() != counter.name() && s.name() != checksum.name())
+                    .map(|(s, v)| (s.name(), v))
+                    .collect();
+                let skipped = decoded.counter().wrapping_add(self.step as u8);
+                if let Ok(out) = self.dbc.encode(decoded.handle(), &values, skipped) {
+                    *frame = out;
+                }
+            }
+        }
         if f.checksum_from_s >= 0.0 && time_s >= f.checksum_from_s {
             for frame in frames.frames.as_mut_slice() {
                 if let Some((_, message)) = self.dbc.find_id(frame.id, frame.extended)

@@ -119,7 +119,7 @@ impl ForceOverload {
             if s.halt_reason == HaltReason::None {
                 s.halt_reason = HaltReason::ForceOverload;
                 s.halt_detail = Name::new(&format!(
-                    "{:.0} kN > {:.0} kN",
+                    "{:.1} kN > {:.0} kN",
                     force / 1e3,
                     self.limit_n / 1e3
                 ));
@@ -205,7 +205,7 @@ mod tests {
         );
         assert_eq!(check.halt_reason(), Some(HaltReason::ForceOverload));
         assert_eq!(check.status().state, SupervisorState::Halted);
-        assert!(check.status().halt_detail.as_str().contains("301 kN"));
+        assert!(check.status().halt_detail.as_str().contains("301.0 kN"));
         check.reset();
         assert_eq!(check.check(&estimate(4_000_000, 10e3)), Verdict::Ok);
     }

@@ -264,7 +264,7 @@ impl Supervisor {
         self.status.max_force_n = f.max_force_n;
         if f.would_halt_count > before {
             let detail = format!(
-                "{:.0} kN > {:.0} kN",
+                "{:.1} kN > {:.0} kN",
                 estimate.force_norm_n / 1e3,
                 self.force.limit_n() / 1e3
             );
@@ -531,7 +531,7 @@ mod tests {
                     s.on_estimate(&e, 2 * MS);
                 },
                 HaltReason::ForceOverload,
-                "310 kN",
+                "310.0 kN",
             ),
             (
                 |s| s.on_process_dead("controller", 2 * MS),

@@ -7,6 +7,7 @@
 mod bench;
 mod launch;
 mod recover;
+mod reset;
 mod run;
 mod sim;
 mod topics;
@@ -37,6 +38,8 @@ enum Command {
     Launch(launch::Args),
     /// List live services with publisher/subscriber counts and message rates.
     Topics(topics::Args),
+    /// Clear the supervisor's latched halt.
+    Reset(reset::Args),
     /// One digging cycle headless, in one process.
     Sim(sim::Args),
     /// Rewrite a truncated MCAP log (a killed recorder, a full disk) into a valid one.
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::main(args),
         Command::Launch(args) => launch::main(args),
         Command::Topics(args) => topics::main(args),
+        Command::Reset(args) => reset::main(args),
         Command::Recover(args) => recover::main(args),
         Command::Sim(args) => sim::main(args),
         Command::Bench(args) => bench::main(args),
