@@ -19,6 +19,8 @@ struct FakeSet {
     beats: Vec<Publisher<Heartbeat>>,
     state: Publisher<MachineState>,
     estimate: Publisher<ForceEstimate>,
+    /// Publish NaN as the boom's head pressure.
+    nan: bool,
     _buses: Vec<Bus>,
 }
 
@@ -38,6 +40,7 @@ impl FakeSet {
             beats,
             state,
             estimate,
+            nan: false,
             _buses: buses,
         }
     }
@@ -58,11 +61,14 @@ impl FakeSet {
             }
         }
         if !freeze_state {
-            let s = MachineState {
+            let mut s = MachineState {
                 joint_angle_rad: [0.3, -1.4, -0.5],
                 valid: Validity::ALL,
                 ..Default::default()
             };
+            if self.nan {
+                s.head_pressure_pa[0] = f64::NAN;
+            }
             self.state.publish(s, now).unwrap();
         }
         let e = ForceEstimate {
@@ -156,6 +162,18 @@ fn a_silent_critical_process_halts_within_its_heartbeat_deadline() {
 fn a_frozen_state_stream_halts_as_stale() {
     let (status, detected) = halt_after("sup-stale", |k, set| set.step(k, None, true, 50e3));
     assert_eq!(status.halt_reason, HaltReason::StaleState);
+    assert!(detected < Duration::from_millis(200), "{detected:?}");
+}
+
+#[test]
+fn a_nan_in_the_state_halts_as_invalid_data() {
+    let (status, detected) = halt_after("sup-nan", |k, set| {
+        set.nan = true;
+        set.step(k, None, false, 50e3)
+    });
+    assert_eq!(status.halt_reason, HaltReason::InvalidData);
+    assert_eq!(status.halt_detail.as_str(), "state not finite");
+    // Tolerated 5 ms (config/supervisor.toml), then latched.
     assert!(detected < Duration::from_millis(200), "{detected:?}");
 }
 
