@@ -124,7 +124,11 @@ fn simulate(args: &Args) -> anyhow::Result<()> {
     match failure {
         Some(error) => Err(error),
         None => {
-            tracing::info!(steps = sim.steps(), "simulator stopped");
+            tracing::info!(
+                steps = sim.steps(),
+                command_timeouts = sim.command_timeouts(),
+                "simulator stopped"
+            );
             Ok(())
         }
     }

@@ -27,6 +27,10 @@ use crate::world::Plant;
 
 /// LiDAR scans every this many steps (10 Hz; DESIGN §7's scan rate is an estimate).
 pub const LIDAR_PERIOD_STEPS: u64 = 100;
+/// Steps without an actuator command after which the machine's valve controller stops
+/// following and holds (estimate: a CAN command timeout of a few tens of periods, as
+/// J1939 ECUs use; 50 ms at 1 kHz).
+pub const COMMAND_TIMEOUT_STEPS: u64 = 50;
 
 /// Everything a simulator is built from.
 #[derive(Debug, Clone)]
@@ -110,6 +114,10 @@ pub struct Simulator {
     reference: Vector3<f64>,
     rate: Vector3<f64>,
     enabled: bool,
+    /// The step of the last accepted actuator command.
+    last_command_step: u64,
+    /// Times the valves stopped on missing commands.
+    command_timeouts: u64,
     lidar_on: bool,
     soil_density_kg_per_m3: f64,
     faults: crate::scenario::FaultSpec,
@@ -148,6 +156,8 @@ impl Simulator {
             reference: config.start,
             rate: Vector3::zeros(),
             enabled: false,
+            last_command_step: 0,
+            command_timeouts: 0,
             lidar_on: true,
             soil_density_kg_per_m3: config.soil.density_kg_per_m3,
             faults: config.scenario.faults.clone(),
@@ -200,6 +210,12 @@ impl Simulator {
         &self.plant
     }
 
+    /// Times the machine stopped because actuator commands stopped coming for longer than
+    /// [`COMMAND_TIMEOUT_STEPS`].
+    pub fn command_timeouts(&self) -> u64 {
+        self.command_timeouts
+    }
+
     /// Takes the actuator command frames of a batch: the newest `ActuatorCommand` that
     /// passes its checks sets the references; `Enable` other than follow holds the arm
     /// where it is. Returns how many command frames were accepted.
@@ -220,6 +236,7 @@ impl Simulator {
                 continue;
             };
             accepted += 1;
+            self.last_command_step = self.step;
             if excavator::is_enabled(enable) {
                 let next = Vector3::new(a, b, c);
                 self.rate = if self.enabled {
@@ -240,6 +257,15 @@ impl Simulator {
 
     /// One millisecond of machine time.
     pub fn step(&mut self) -> Result<&SimOutput, PlantError> {
+        // The machine's valve controller stops on missing commands, as on a CAN bus whose
+        // master went quiet: it holds where the arm is.
+        if self.enabled && self.step.saturating_sub(self.last_command_step) > COMMAND_TIMEOUT_STEPS
+        {
+            self.enabled = false;
+            self.reference = self.plant.truth().theta;
+            self.rate = Vector3::zeros();
+            self.command_timeouts += 1;
+        }
         let (reference, rate) = if self.enabled {
             (self.reference, self.rate)
         } else {

@@ -120,3 +120,38 @@ fn a_too_deep_cut_overloads_without_plunging() {
         deep.max_depth_m
     );
 }
+
+#[test]
+fn a_machine_whose_commands_stop_stops_after_the_command_timeout() {
+    use exc_plant::simulator::{COMMAND_TIMEOUT_STEPS, Simulator};
+    let config = SimConfig::load(&config_dir(), "flat-clay", &[]).unwrap();
+    let dbc = config.dbc.clone();
+    let mut sim = Simulator::new(config).unwrap();
+    sim.set_lidar(false);
+    let start = nalgebra::Vector3::from(sim.output().truth.joint_angle_rad);
+    // Raise the boom 0.3 rad: commanded for 100 ms, then the commands stop.
+    let target = start + nalgebra::Vector3::new(0.3, 0.0, 0.0);
+    for k in 0..100 {
+        let frame = exc_plant::open_loop::actuator_frame(
+            &dbc,
+            &target,
+            exc_can::excavator::ENABLE_FOLLOW,
+            k,
+        )
+        .unwrap();
+        let mut batch = exc_messages::CanFrameBatch::default();
+        batch.frames.push(frame).unwrap();
+        sim.apply_commands(&batch);
+        sim.step().unwrap();
+    }
+    let moving = sim.output().truth.joint_angle_rad[0];
+    assert!(moving > start[0] + 0.01, "the boom follows while commanded");
+    for _ in 0..COMMAND_TIMEOUT_STEPS + 1000 {
+        sim.step().unwrap();
+    }
+    let truth = sim.output().truth;
+    assert_eq!(sim.command_timeouts(), 1);
+    // Held short of the target, at rest.
+    assert!(truth.joint_angle_rad[0] < target[0] - 0.1, "{truth:?}");
+    assert!(truth.joint_rate_rad_s[0].abs() < 0.01, "{truth:?}");
+}
