@@ -690,3 +690,47 @@ fn a_killed_recorder_stops_nothing_and_its_log_keeps_the_run_up_to_the_kill() {
             .contains("test")
     );
 }
+
+#[test]
+fn the_lidar_features_process_fits_every_scan_of_the_simulator() {
+    let prefix = unique_prefix("lidar");
+    let config = workspace().join("config");
+    let config = config.to_str().unwrap();
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let features = bus.subscriber(&channels::TERRAIN_FEATURES).unwrap();
+    let _features = Proc::start(
+        &binary("exc-lidar-features"),
+        &["--config", config],
+        &prefix,
+    );
+    // Flat ground, in real time: scans at 10 Hz, the arm holding still.
+    let _sim = Proc::start(
+        &binary("exc-sim"),
+        &["--config", config, "--scenario", "flat-clay"],
+        &prefix,
+    );
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut seen = Vec::new();
+    while seen.len() < 5 {
+        assert!(Instant::now() < deadline, "{} features", seen.len());
+        while let Some(f) = features.receive().unwrap() {
+            seen.push(f);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for f in &seen {
+        assert!(f.valid, "{}", f.invalid_reason.as_str());
+        assert!(f.points_used > 500, "{f:?}");
+        assert!(f.slope_rad.to_degrees().abs() < 1.0, "{f:?}");
+        assert_eq!(f.max_depth_m, 0.0, "{f:?}");
+    }
+    // One feature per scan, in order.
+    let seqs: Vec<u64> = seen.iter().map(|f| f.scan_seq).collect();
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
+    println!(
+        "slope {:.1}°, depth {:.2} m, rms {:.3} m",
+        seen[0].slope_rad.to_degrees(),
+        seen[0].max_depth_m,
+        seen[0].fit_rms_m
+    );
+}

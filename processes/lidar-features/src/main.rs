@@ -1,0 +1,95 @@
+//! The LiDAR features process (DESIGN §1, §7): a thin shell around `exc_terrain::extract`.
+//! It wakes on every point cloud, fits the digging strip's profile, and publishes the
+//! terrain features — valid, or invalid with the reason — stamped with the scan's time
+//! and carrying its sequence number. Settings: `config/lidar-features.toml`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+
+use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, Replay};
+use exc_messages::channels;
+use exc_terrain::FeatureConfig;
+
+#[derive(Parser)]
+#[command(
+    name = "exc-lidar-features",
+    about = "Terrain features from every LiDAR scan"
+)]
+struct Args {
+    /// The configuration directory (lidar-features.toml).
+    #[arg(long, default_value = "config")]
+    config: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exc_bus::logging::run_main(|| run(&args))
+}
+
+fn load(args: &Args) -> anyhow::Result<FeatureConfig> {
+    let path = args.config.join("lidar-features.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let config: FeatureConfig = toml::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.to_string().trim_end()))?;
+    config
+        .validate()
+        .with_context(|| path.display().to_string())?;
+    Ok(config)
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let config = load(args)?;
+    let bus = Bus::open("lidar-features")?;
+    let clouds = bus.cloud_subscriber(Replay::None)?;
+    let mut features = bus.publisher(&channels::TERRAIN_FEATURES)?;
+    let clock = RealtimeClock;
+    let process = ProcessLoop::new(&bus, &clock)?;
+    let on_cloud = process.on_cloud(&clouds)?;
+    tracing::info!("extracting terrain features");
+    let mut last_valid = None;
+    let (mut scans, mut valid) = (0u64, 0u64);
+    let mut failure = None;
+    process.run(|wake| {
+        if !wake.is(&on_cloud) {
+            return Flow::Continue;
+        }
+        let result = (|| -> anyhow::Result<()> {
+            let mut out = Vec::new();
+            while clouds.receive_with(|header, points| {
+                let mut f = exc_terrain::extract(points, header.header.seq, &config);
+                f.header.stamp_ns = header.header.stamp_ns;
+                out.push(f);
+            })? {}
+            for f in out {
+                scans += 1;
+                valid += u64::from(f.valid);
+                // Say when the features become invalid (and why) or valid again.
+                if last_valid != Some(f.valid) {
+                    if f.valid {
+                        tracing::info!(
+                            slope_deg = format!("{:.1}", f.slope_rad.to_degrees()),
+                            depth_m = format!("{:.2}", f.max_depth_m),
+                            "features valid"
+                        );
+                    } else {
+                        tracing::warn!(reason = f.invalid_reason.as_str(), "features invalid");
+                    }
+                    last_valid = Some(f.valid);
+                }
+                let stamp_ns = f.header.stamp_ns;
+                features.publish(f, stamp_ns)?;
+            }
+            Ok(())
+        })();
+        Flow::stop_on_error(result, &mut failure)
+    })?;
+    tracing::info!(scans, valid, "lidar features stopped");
+    match failure {
+        Some(error) => Err(error),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,153 @@
+//! The terrain fit on scans of the simulated LiDAR (the plant's model of the sensor, with
+//! its range noise and dropouts): flat ground, slopes and a dug trench are recovered, and
+//! clouds that cannot be trusted are invalid with the reason.
+
+#![allow(clippy::unwrap_used)]
+
+use exc_messages::LidarPoint;
+use exc_plant::lidar::{LidarParams, scan};
+use exc_plant::terrain::{Terrain, TerrainGrid};
+use exc_terrain::{FeatureConfig, extract};
+use nalgebra::Point2;
+use rand::SeedableRng;
+
+fn config() -> FeatureConfig {
+    let text = include_str!("../../../config/lidar-features.toml");
+    let config: FeatureConfig = toml::from_str(text).unwrap();
+    config.validate().unwrap();
+    config
+}
+
+fn grid() -> TerrainGrid {
+    TerrainGrid {
+        x_min_m: 2.0,
+        x_max_m: 13.0,
+        cell_m: 0.01,
+        width_m: 1.8,
+    }
+}
+
+/// One scan at the LiDAR's noise (1 cm) and dropout (2 %), boom at 0.4 rad.
+fn scanned(terrain: &Terrain, seed: u64) -> Vec<LidarPoint> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    scan(terrain, 0.4, &LidarParams::default(), &mut rng)
+        .unwrap()
+        .1
+}
+
+#[test]
+fn flat_ground_has_no_slope_and_no_dip() {
+    let terrain = Terrain::flat(&grid(), -2.0).unwrap();
+    for seed in 1..=5 {
+        let f = extract(&scanned(&terrain, seed), seed, &config());
+        assert!(f.valid, "{}", f.invalid_reason.as_str());
+        assert!(f.slope_rad.to_degrees().abs() < 1.0, "{f:?}");
+        assert_eq!(f.max_depth_m, 0.0, "{f:?}");
+        assert!(f.fit_rms_m < 0.02, "{f:?}");
+        assert!(f.points_used > 500);
+    }
+}
+
+#[test]
+fn a_slope_is_recovered_within_a_degree() {
+    for degrees in [-15.0f64, 10.0, 20.0, 30.0] {
+        let terrain = Terrain::sloped(&grid(), -2.0, 3.0, degrees.to_radians(), None).unwrap();
+        let f = extract(&scanned(&terrain, 7), 7, &config());
+        assert!(f.valid, "{degrees}°: {}", f.invalid_reason.as_str());
+        let error = f.slope_rad.to_degrees() - degrees;
+        assert!(
+            error.abs() < 1.0,
+            "{degrees}°: fitted {:.2}°",
+            f.slope_rad.to_degrees()
+        );
+    }
+}
+
+#[test]
+fn a_trench_is_found_with_its_depth_within_two_centimetres() {
+    for (depth, centre, sigma) in [(0.4, 7.0, 0.6), (0.8, 6.0, 0.9), (0.25, 8.0, 0.5)] {
+        let points: Vec<Point2<f64>> = (0..=1100)
+            .map(|k| {
+                let x = 2.0 + 0.01 * k as f64;
+                let u: f64 = (x - centre) / sigma;
+                Point2::new(x, -2.0 - depth * (-0.5 * u * u).exp())
+            })
+            .collect();
+        let terrain = Terrain::from_points(&grid(), &points).unwrap();
+        let f = extract(&scanned(&terrain, 3), 3, &config());
+        assert!(f.valid, "{depth} m: {}", f.invalid_reason.as_str());
+        assert!(
+            (f.max_depth_m + depth).abs() < 0.02,
+            "{depth} m deep: fitted {:.3} m",
+            f.max_depth_m
+        );
+        assert!((f.gaussian_center_m - centre).abs() < 0.1, "{f:?}");
+        assert!(f.slope_rad.to_degrees().abs() < 1.0, "{f:?}");
+    }
+}
+
+#[test]
+fn clouds_that_cannot_be_trusted_are_invalid_with_the_reason() {
+    let terrain = Terrain::flat(&grid(), -2.0).unwrap();
+    let good = scanned(&terrain, 1);
+    let nan = LidarPoint {
+        x_m: f32::NAN,
+        y_m: 0.0,
+        z_m: f32::NAN,
+        intensity: 0.5,
+    };
+    let cases: Vec<(&str, Vec<LidarPoint>)> = vec![
+        ("empty", Vec::new()),
+        ("NaN only", vec![nan; 5000]),
+        ("too sparse", good.iter().step_by(200).copied().collect()),
+        (
+            "outside the strip",
+            good.iter().map(|p| LidarPoint { y_m: 3.0, ..*p }).collect(),
+        ),
+    ];
+    for (name, cloud) in cases {
+        let f = extract(&cloud, 1, &config());
+        assert!(!f.valid, "{name}: {f:?}");
+        assert!(
+            f.invalid_reason.as_str().contains("cells"),
+            "{name}: {}",
+            f.invalid_reason.as_str()
+        );
+    }
+    // Points scattered a metre up and down: not this model's ground.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let noisy: Vec<LidarPoint> = good
+        .iter()
+        .map(|p| LidarPoint {
+            z_m: p.z_m + (rand::RngExt::random::<f32>(&mut rng) - 0.5) * 2.0,
+            ..*p
+        })
+        .collect();
+    let f = extract(&noisy, 1, &config());
+    assert!(!f.valid, "{f:?}");
+    assert!(
+        f.invalid_reason.as_str().contains("residual"),
+        "{}",
+        f.invalid_reason.as_str()
+    );
+}
+
+#[test]
+fn bad_settings_name_their_key() {
+    let mut c = config();
+    c.cell_m = 0.0;
+    assert!(c.validate().unwrap_err().to_string().contains("cell_m"));
+    let mut c = config();
+    c.sigma_range_m = [1.0, 0.5];
+    assert!(
+        c.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("sigma_range_m")
+    );
+    let text = include_str!("../../../config/lidar-features.toml").replace("cell_m", "cell");
+    let e = toml::from_str::<FeatureConfig>(&text)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cell"), "{e}");
+}
