@@ -734,3 +734,49 @@ fn the_lidar_features_process_fits_every_scan_of_the_simulator() {
         seen[0].fit_rms_m
     );
 }
+
+#[test]
+fn the_planner_stops_lowering_the_plan_at_its_depth_limit() {
+    let prefix = unique_prefix("set-depth");
+    let config = workspace().join("config");
+    let config = config.to_str().unwrap();
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let plans = bus.subscriber(&channels::NOMINAL_PLAN).unwrap();
+    let controller_statuses = bus.subscriber(&channels::CONTROLLER_STATUS).unwrap();
+    let lockstep = ["--config", config, "--clock", "lockstep"];
+    // The first cut goes ≈ 0.4 m down; the limit is 0.1 m.
+    let _set = [
+        Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
+        Proc::start(
+            &binary("exc-planner"),
+            &["--config", config, "--max-lowering-m", "0.1"],
+            &prefix,
+        ),
+        Proc::start(&binary("exc-controller"), &lockstep, &prefix),
+        Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
+        Proc::start(&binary("exc-sim"), &lockstep, &prefix),
+    ];
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let refused = loop {
+        assert!(Instant::now() < deadline, "no plan for cycle 1");
+        if let Some(plan) = std::iter::from_fn(|| plans.receive().unwrap()).find(|p| p.cycle == 1) {
+            break plan;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(!refused.valid);
+    assert!(
+        refused.invalid_reason.as_str().contains("limit 0.10 m"),
+        "{}",
+        refused.invalid_reason.as_str()
+    );
+    // The controller does not start it: it stays done with cycle 0, over the truck.
+    std::thread::sleep(Duration::from_millis(300));
+    let last = std::iter::from_fn(|| controller_statuses.receive().unwrap())
+        .last()
+        .unwrap();
+    assert_eq!(
+        (last.cycle, last.phase),
+        (0, exc_messages::CyclePhase::Done)
+    );
+}

@@ -1,10 +1,12 @@
 //! The LiDAR features process (DESIGN §1, §7): a thin shell around `exc_terrain::extract`.
 //! It wakes on every point cloud, fits the digging strip's profile, and publishes the
 //! terrain features — valid, or invalid with the reason — stamped with the scan's time
-//! and carrying its sequence number. Settings: `config/lidar-features.toml`.
+//! and carrying its sequence number. Settings: `config/lidar-features.toml`. Changes of
+//! validity are logged at most every 5 s, with how many there were.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
@@ -12,6 +14,9 @@ use clap::Parser;
 use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, Replay};
 use exc_messages::channels;
 use exc_terrain::FeatureConfig;
+
+/// Shortest time between two logged validity changes.
+const LOG_EVERY: Duration = Duration::from_secs(5);
 
 #[derive(Parser)]
 #[command(
@@ -50,7 +55,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let process = ProcessLoop::new(&bus, &clock)?;
     let on_cloud = process.on_cloud(&clouds)?;
     tracing::info!("extracting terrain features");
+    // Validity changes are logged at most every LOG_EVERY (a dug profile can sit at the
+    // residual limit and flip every few scans).
     let mut last_valid = None;
+    let mut last_log: Option<Instant> = None;
+    let mut changes = 0u64;
     let (mut scans, mut valid) = (0u64, 0u64);
     let mut failure = None;
     process.run(|wake| {
@@ -69,16 +78,23 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 valid += u64::from(f.valid);
                 // Say when the features become invalid (and why) or valid again.
                 if last_valid != Some(f.valid) {
-                    if f.valid {
-                        tracing::info!(
-                            slope_deg = format!("{:.1}", f.slope_rad.to_degrees()),
-                            depth_m = format!("{:.2}", f.max_depth_m),
-                            "features valid"
-                        );
-                    } else {
-                        tracing::warn!(reason = f.invalid_reason.as_str(), "features invalid");
-                    }
                     last_valid = Some(f.valid);
+                    changes += 1;
+                    if last_log.is_none_or(|t| t.elapsed() >= LOG_EVERY) {
+                        if f.valid {
+                            tracing::info!(
+                                slope_deg = format!("{:.1}", f.slope_rad.to_degrees()),
+                                depth_m = format!("{:.2}", f.max_depth_m),
+                                changes,
+                                "features valid"
+                            );
+                        } else {
+                            let reason = f.invalid_reason.as_str();
+                            tracing::warn!(reason, changes, "features invalid");
+                        }
+                        last_log = Some(Instant::now());
+                        changes = 0;
+                    }
                 }
                 let stamp_ns = f.header.stamp_ns;
                 features.publish(f, stamp_ns)?;

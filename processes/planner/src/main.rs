@@ -5,8 +5,9 @@
 //! * Cycle 0 is the taught plan as it is. When the controller reports a cycle `Done`,
 //!   the next cycle's plan is the taught one moved by how much the ground under its
 //!   footprint has gone down (or up) since the first LiDAR scan: the median height of
-//!   the scan points there (`exc_control::plan::surface_z_m`). Without a usable scan the
-//!   next plan is marked invalid with the reason, and the controller does not start it.
+//!   the scan points there (`exc_control::plan::surface_z_m`). Without a usable scan, or
+//!   deeper than `--max-lowering-m`, the next plan is marked invalid with the reason, and
+//!   the controller does not start it.
 //! * The current plan is re-offered every 100 ms, so a controller that starts or
 //!   restarts late still gets it; the controller starts a cycle only on a new cycle
 //!   number.
@@ -38,6 +39,11 @@ struct Args {
     /// Override a scenario key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
+    /// Deepest the taught plan is lowered (m): below, the next plan is invalid and the
+    /// machine stays over the truck. Estimate: the machine digs ≈ 7.4 m below ground
+    /// (config/excavator.toml), less a cut, the bucket and a margin.
+    #[arg(long, default_value_t = 5.0)]
+    max_lowering_m: f64,
 }
 
 fn main() -> ExitCode {
@@ -50,10 +56,19 @@ fn main() -> ExitCode {
 fn next_plan(
     taught: &NominalPlan,
     cycle: u64,
-    first: Option<f64>,
-    now: Option<f64>,
+    (first, now): (Option<f64>, Option<f64>),
+    max_lowering_m: f64,
 ) -> NominalPlan {
     match (first, now) {
+        (Some(first), Some(now)) if first - now > max_lowering_m => NominalPlan {
+            cycle,
+            valid: false,
+            invalid_reason: Name::new(&format!(
+                "{:.2} m down, limit {max_lowering_m:.2} m",
+                first - now
+            )),
+            ..*taught
+        },
         (Some(first), Some(now)) => NominalPlan {
             cycle,
             ..shifted_up(taught, now - first)
@@ -68,6 +83,12 @@ fn next_plan(
 }
 
 fn plan(args: &Args) -> anyhow::Result<()> {
+    if !(args.max_lowering_m.is_finite() && args.max_lowering_m >= 0.0) {
+        anyhow::bail!(
+            "--max-lowering-m {}: must be finite and ≥ 0",
+            args.max_lowering_m
+        );
+    }
     let setup = CycleSetup::load(&args.config, &args.scenario, &args.sets)
         .context("cannot build the planner")?;
     let taught = setup.nominal_plan()?;
@@ -102,9 +123,19 @@ fn plan(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_status) {
                 while let Some(s) = statuses.receive()? {
                     if s.phase == CyclePhase::Done && s.cycle == current.cycle {
-                        current = next_plan(&taught, current.cycle + 1, first_z, latest_z);
+                        current = next_plan(
+                            &taught,
+                            current.cycle + 1,
+                            (first_z, latest_z),
+                            args.max_lowering_m,
+                        );
                         plans.publish(current, monotonic_ns())?;
                         match (first_z, latest_z) {
+                            _ if !current.valid => tracing::warn!(
+                                cycle = current.cycle,
+                                reason = current.invalid_reason.as_str(),
+                                "no plan"
+                            ),
                             (Some(a), Some(b)) => tracing::info!(
                                 cycle = current.cycle,
                                 moved_m = format!("{:+.3}", b - a),
