@@ -506,15 +506,15 @@ fn an_estimated_force_over_the_limit_stops_the_machine_at_the_next_step() {
     let halted = halted.unwrap();
     assert_eq!(halted.halt_reason, HaltReason::ForceOverload);
     let (crossed, stop) = (crossed_ns.unwrap(), stop_ns.unwrap());
-    // The estimate over the limit answers step k; the machine gets a stop frame for a step
-    // within one control period or two of it (the lease follows each state).
+    // The estimate over the limit answers step k, and so does the first stop frame: in
+    // lockstep the driver follows a step only under a lease judged on its estimate.
     let steps = (stop - crossed) / 1_000_000;
     println!(
         "force over the limit: {:?} ({}); stop frame {steps} step(s) after the estimate crossed",
         halted.halt_reason,
         halted.halt_detail.as_str()
     );
-    assert!(steps <= 2, "{steps} steps");
+    assert_eq!(steps, 0, "{steps} steps");
 }
 
 #[test]

@@ -162,13 +162,20 @@ fn realtime_paces_a_step_per_millisecond_with_clouds_at_10_hz() {
             .success()
     );
     assert!(batches.len() > 500, "{} batches", batches.len());
-    let (first, last) = (batches[0], batches[batches.len() - 1]);
-    let per_step_ms = (last.1 - first.1) as f64 / 1e6 / (last.0 - first.0) as f64;
-    // Missed ticks (VM pauses) stretch this a little; it must not be the ~7 % of a
-    // millisecond-rounded timer or worse.
+    // The median step (consecutive steps only): VM pauses and a loaded machine stretch a
+    // few steps, not the median; a millisecond-rounded timer would stretch every step by
+    // ≈ 7 %.
+    let mut steps_ms: Vec<f64> = batches
+        .windows(2)
+        .filter(|w| w[1].0 == w[0].0 + 1)
+        .map(|w| (w[1].1 - w[0].1) as f64 / 1e6)
+        .collect();
+    assert!(steps_ms.len() > 250, "{} consecutive steps", steps_ms.len());
+    steps_ms.sort_by(f64::total_cmp);
+    let per_step_ms = steps_ms[steps_ms.len() / 2];
     assert!(
-        (0.99..1.15).contains(&per_step_ms),
-        "{per_step_ms} ms per step"
+        (0.98..1.03).contains(&per_step_ms),
+        "{per_step_ms} ms per step (median)"
     );
     assert!(
         batches.iter().all(|b| b.2 >= 7),

@@ -112,6 +112,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     // Lockstep: the last step answered (stamp, command), and a step waiting for a plan.
     let mut answered: Option<(u64, JointCommand)> = None;
     let mut unplanned: Option<MachineState> = None;
+    let mut refused_cycle: Option<u64> = None;
     let mut answer = |state: &MachineState,
                       controller: &mut Controller,
                       commands: &mut Publisher<JointCommand>,
@@ -138,13 +139,19 @@ fn run(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_plan) {
                 while let Some(plan) = plans.receive()? {
                     // The planner re-offers its plan until the next cycle's; the cycle in
-                    // progress is not restarted by its own plan.
-                    if controller.plan_cycle() == Some(plan.cycle) {
+                    // progress is not restarted by its own plan, a refused one is refused
+                    // once.
+                    if controller.plan_cycle() == Some(plan.cycle)
+                        || refused_cycle == Some(plan.cycle)
+                    {
                         continue;
                     }
                     match controller.set_plan(&plan) {
                         Ok(()) => tracing::info!(cycle = plan.cycle, "plan accepted"),
-                        Err(e) => tracing::warn!(cycle = plan.cycle, "{e}"),
+                        Err(e) => {
+                            tracing::warn!(cycle = plan.cycle, "{e}");
+                            refused_cycle = Some(plan.cycle);
+                        }
                     }
                 }
                 if !controller.awaits_plan()

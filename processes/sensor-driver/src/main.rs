@@ -181,6 +181,8 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     // The latest lease enables; one ever did (before that, a disabled lease is the
     // supervisor starting up, not a halt: in lockstep the machine waits for it).
     let (mut lease_enabled, mut ever_enabled) = (false, false);
+    // The latest lease's stamp: in lockstep, the newest step the supervisor has judged.
+    let mut lease_stamp_ns = 0u64;
     let lease_missing = |d: Decision, ever_enabled: bool| match d {
         Decision::Stop(StopReason::NoLease | StopReason::LeaseExpired) => true,
         Decision::Stop(StopReason::LeaseDisabled) => !ever_enabled,
@@ -212,6 +214,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 while let Some(lease) = leases.receive()? {
                     halted |= lease_enabled && !lease.enabled;
                     lease_enabled = lease.enabled;
+                    lease_stamp_ns = lease.header.stamp_ns;
                     ever_enabled |= lease.enabled;
                     out.writer.set_lease(&lease, clock.now_ns());
                 }
@@ -222,6 +225,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 }
                 if let Some((stamp_ns, _)) = waiting
                     && !lease_missing(out.writer.decide(clock.now_ns()), ever_enabled)
+                    && !(lease_enabled && lease_stamp_ns < stamp_ns)
                 {
                     waiting = None;
                     out.send(clock, stamp_ns)?;
@@ -259,9 +263,13 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                     };
                     out.writer.set_command(&received, now);
                     last_command_ns = now;
-                    if lockstep_run && lease_missing(out.writer.decide(now), ever_enabled) {
+                    // In lockstep a step is followed only under a lease judged on it.
+                    let stamp_ns = command.header.stamp_ns;
+                    let unjudged = lease_enabled && lease_stamp_ns < stamp_ns;
+                    if lockstep_run
+                        && (lease_missing(out.writer.decide(now), ever_enabled) || unjudged)
+                    {
                         // A step answered again (offered again) keeps its first wait.
-                        let stamp_ns = command.header.stamp_ns;
                         let since = waiting
                             .filter(|(s, _)| *s == stamp_ns)
                             .map_or_else(Instant::now, |(_, t)| t);
@@ -303,7 +311,10 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 if clock.now_ns().saturating_sub(last_command_ns) > silence_ns {
                     out.send(clock, last_state_stamp)?;
                 }
+                // A supervisor that never enabled is starting (or halted at start): the
+                // machine waits for it, without a time limit.
                 if let Some((stamp_ns, since)) = waiting
+                    && ever_enabled
                     && since.elapsed() > LEASE_WAIT
                 {
                     waiting = None;

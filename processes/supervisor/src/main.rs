@@ -104,20 +104,24 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     supervisor.on_heartbeat(&h, now);
                 }
             }
-            if wake.is(&on_state) {
+            // In lockstep both queues are read on either wake-up (states first: a step's
+            // state is always in before its estimate), then a lease covering the newest
+            // step judged whole goes to the driver, which waits for it.
+            let lockstep = args.clock == ClockMode::Lockstep;
+            let machine_data = wake.is(&on_state) || wake.is(&on_estimate);
+            if wake.is(&on_state) || (lockstep && machine_data) {
                 while let Some(s) = states.receive()? {
                     supervisor.on_state(&s, now);
                 }
-                // In lockstep the driver waits for a lease covering each step.
-                if args.clock == ClockMode::Lockstep {
-                    let lease = supervisor.tick(now).lease;
-                    leases.publish(lease, lease.header.stamp_ns)?;
-                }
             }
-            if wake.is(&on_estimate) {
+            if wake.is(&on_estimate) || (lockstep && machine_data) {
                 while let Some(e) = estimates.receive()? {
                     supervisor.on_estimate(&e, now);
                 }
+            }
+            if lockstep && machine_data {
+                let lease = supervisor.tick(now).lease;
+                leases.publish(lease, lease.header.stamp_ns)?;
             }
             if wake.is(&on_request) {
                 while let Some(r) = requests.receive()? {

@@ -194,7 +194,11 @@ impl Controller {
                 Ok(())
             }
             Err(e) => {
-                self.plan = None;
+                // A cycle whose plan is over keeps it: its transfer goes on to `Done` and
+                // waits there for a plan it can use.
+                if !self.plan.as_ref().is_some_and(|p| p.finished) {
+                    self.plan = None;
+                }
                 Err(e)
             }
         }
@@ -871,5 +875,39 @@ mod tests {
         assert!((start.x_m - next.dims[0].start).abs() < 0.01, "{start:?}");
         assert!((start.z_m - next.dims[1].start).abs() < 0.01, "{start:?}");
         assert_eq!(c.plan_cycle(), Some(2));
+    }
+
+    #[test]
+    fn a_refused_plan_during_the_transfer_leaves_it_to_finish() {
+        let (mut c, plan) = controller(ControlMode::Nominal);
+        c.set_plan(&plan).unwrap();
+        let mut state = state_at_rest(0, [0.0; 3]);
+        let mut k = 0u64;
+        let mut step = |c: &mut Controller| {
+            state.header.seq = k;
+            state.header.stamp_ns = k * 1_000_000;
+            let out = c.step(&state);
+            state.joint_angle_rad = out.command.joint_angle_ref_rad;
+            k += 1;
+            out
+        };
+        while step(&mut c).phase != CyclePhase::Dumping {}
+        let mut bad = plan;
+        bad.cycle = 2;
+        bad.valid = false;
+        bad.invalid_reason = Name::new("no features");
+        assert!(c.set_plan(&bad).is_err());
+        assert!(!c.awaits_plan(), "still pouring");
+        let mut out = step(&mut c);
+        for _ in 0..20_000 {
+            if out.phase == CyclePhase::Done {
+                break;
+            }
+            assert!(!out.command.hold, "{}", out.command.hold_reason.as_str());
+            out = step(&mut c);
+        }
+        assert_eq!(out.phase, CyclePhase::Done);
+        assert!(c.awaits_plan());
+        assert_eq!(c.plan_cycle(), Some(plan.cycle));
     }
 }

@@ -60,7 +60,8 @@ pub enum MachineClock {
     /// processes. Liveness (heartbeats, pids) stays wall-clock; the state deadline
     /// becomes the heartbeat deadline (a stalled state stream is a slow process, not a
     /// machine moving unobserved); the invalid-data tolerance and the enable lease run on
-    /// machine time (the state stamps), so a run's outcome does not depend on how the
+    /// machine time (the state stamps; a lease is stamped with the newest step whose
+    /// state and estimate are both judged), so a run's outcome does not depend on how the
     /// operating system schedules the processes.
     Lockstep,
 }
@@ -99,6 +100,8 @@ pub struct Supervisor {
     clock: MachineClock,
     /// The newest state stamp: machine time.
     machine_ns: u64,
+    /// The newest force estimate's stamp (the state it answers).
+    estimate_ns: u64,
 }
 
 fn range_error(key: &'static str, value: f64, allowed: &'static str) -> SupervisorError {
@@ -171,6 +174,7 @@ impl Supervisor {
             lease_seq: 0,
             clock: MachineClock::Realtime,
             machine_ns: 0,
+            estimate_ns: 0,
         })
     }
 
@@ -258,6 +262,7 @@ impl Supervisor {
 
     /// A force estimate, received at `now_ns`: judged at once.
     pub fn on_estimate(&mut self, estimate: &ForceEstimate, now_ns: u64) {
+        self.estimate_ns = self.estimate_ns.max(estimate.header.stamp_ns);
         let before = self.force.status().would_halt_count;
         self.force.check(estimate);
         let f = self.force.status();
@@ -332,9 +337,12 @@ impl Supervisor {
         self.lease_seq += 1;
         self.status.header.seq = self.lease_seq;
         self.status.header.stamp_ns = now_ns;
+        // In lockstep a lease is stamped with the newest step whose state and force
+        // estimate have both been judged: the driver follows a step only under a lease
+        // stamped at or after it, so each step's own verdict decides it.
         let lease_ns = match self.clock {
             MachineClock::Realtime => now_ns,
-            MachineClock::Lockstep => self.machine_ns,
+            MachineClock::Lockstep => self.machine_ns.min(self.estimate_ns),
         };
         SupervisorOutput {
             status: self.status,
@@ -488,8 +496,20 @@ mod tests {
             },
             ..state()
         };
-        // Machine time 5 s, wall time 1 ms: the lease covers machine steps.
+        // Machine time 5 s, wall time 1 ms: the lease covers machine steps, from the newest
+        // step whose state and estimate are both in.
         s.on_state(&at(5_000 * MS), MS);
+        assert_eq!(s.tick(MS).lease.header.stamp_ns, 0, "no estimate yet");
+        let estimate = ForceEstimate {
+            header: Header {
+                stamp_ns: 5_000 * MS,
+                ..Default::default()
+            },
+            valid: true,
+            force_norm_n: 50e3,
+            ..Default::default()
+        };
+        s.on_estimate(&estimate, MS);
         let out = s.tick(MS);
         assert!(out.lease.enabled);
         assert_eq!(out.lease.header.stamp_ns, 5_000 * MS);

@@ -126,6 +126,9 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let beats = bus.subscriber(&channels::HEARTBEAT)?;
 
     let controller_statuses = bus.subscriber(&channels::CONTROLLER_STATUS)?;
+    let plans = bus.subscriber(&channels::NOMINAL_PLAN)?;
+    // The planner's reason when it has no plan for the cycle the run waits on.
+    let mut no_plan: Option<String> = None;
     // A cycle whose tip never rises 0.5 m above the ground (a plan made for other ground)
     // is weighed when the plan and its overtime are over, as `exc sim` does.
     let weigh_by_steps = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
@@ -171,6 +174,19 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             report.cycle(numbers, None);
             printed += 1;
         }
+        // A cycle the planner cannot plan will never come.
+        while let Some(p) = plans.receive()? {
+            if !p.valid && p.cycle as usize == printed && printed < wanted {
+                no_plan = Some(format!(
+                    "the planner has no plan for cycle {}: {}",
+                    p.cycle + 1,
+                    p.invalid_reason.as_str()
+                ));
+            }
+        }
+        if no_plan.is_some() {
+            return Ok(Some(ExitCode::FAILURE));
+        }
         if let Some(s) = statuses.latest()?
             && s.state == SupervisorState::Halted
         {
@@ -184,8 +200,11 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
 
     let mut cycles = meter.finished();
     cycles.truncate(wanted);
-    // A run that stopped early reports the cycle it was in.
-    if cycles.len() < wanted {
+    if let Some(why) = &no_plan {
+        tracing::error!("{why}");
+    }
+    // A run that stopped early reports the cycle it was in (not one never planned).
+    if cycles.len() < wanted && no_plan.is_none() {
         let current = meter.current();
         report.cycle(&current, halt.as_ref());
     }

@@ -220,7 +220,9 @@ impl RunMeter {
         }
         if c.weighed.is_none() {
             let high = c.engaged && t.tip.z_m - t.ground_z_m >= WEIGH_HEIGHT_M;
-            let late = t.step.saturating_sub(c.start_step) >= self.weigh_by_steps;
+            // Counted from the plan's start, as `exc sim` does (not the return before it).
+            let plan_start = c.plan_step.unwrap_or(c.start_step);
+            let late = t.step.saturating_sub(plan_start) >= self.weigh_by_steps;
             if high || late {
                 c.weighed = Some((t.bucket_soil_kg, t.step));
                 c.weighed_stamp_ns = Some(t.header.stamp_ns);
