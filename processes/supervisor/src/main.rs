@@ -127,11 +127,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 while let Some(r) = requests.receive()? {
                     let who = r.header.source.as_str();
                     match r.action {
-                        SupervisorAction::Reset => {
+                        // Only a halt is reset: a running set is left alone.
+                        SupervisorAction::Reset
+                            if supervisor.status().state == SupervisorState::Halted =>
+                        {
                             let was = supervisor.status().halt_reason;
                             supervisor.reset();
                             tracing::info!(by = who, cleared = ?was, "reset");
                         }
+                        SupervisorAction::Reset => {}
                         SupervisorAction::Stop => {
                             let detail = format!("{who}: {}", r.detail.as_str());
                             supervisor.request_stop(&detail, now);

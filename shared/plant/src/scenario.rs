@@ -388,8 +388,9 @@ pub struct FaultSpec {
     pub checksum_from_s: f64,
     /// From this machine time (s), no sensor frames are sent at all.
     pub silence_from_s: f64,
-    /// From this machine time (s), every joint IMU frame's rolling counter skips one
-    /// value (as if every other frame were lost), its checksum still valid.
+    /// From this machine time (s), every joint IMU frame's rolling counter runs at twice
+    /// its rate (each frame skips a value, as if every other frame were lost), its
+    /// checksum still valid.
     #[serde(default = "never")]
     pub counter_skip_from_s: f64,
 }

@@ -293,7 +293,8 @@ impl Simulator {
                 if !excavator::IMU_LINKS.contains(&message.name()) {
                     continue;
                 }
-                // Re-encoded with the counter one further on: a valid frame out of sequence.
+                // Re-encoded with the counter advanced by the step again (two per frame): a
+                // valid frame out of sequence.
                 let (counter, checksum) = (message.counter_signal(), message.checksum_signal());
                 let values: Vec<(&str, f64)> = decoded
                     .iter()
