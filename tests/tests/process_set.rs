@@ -252,16 +252,7 @@ fn halt_with_sim_fault(
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
     let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
     let fault = format!("faults.{fault_key}={fault_s}");
-    let lockstep = ["--config", config, "--clock", "lockstep"];
-    let mut sim_args = lockstep.to_vec();
-    sim_args.extend(["--set", &fault]);
-    let _procs = [
-        Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
-        Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
-        Proc::start(&binary("exc-controller"), &lockstep, &prefix),
-        Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
-        Proc::start(&binary("exc-sim"), &sim_args, &prefix),
-    ];
+    let _procs = start_set_with(&prefix, config, &[], &["--set", &fault]);
     let deadline = Instant::now() + Duration::from_secs(60);
     let (mut halted, mut safe_s) = (None, None);
     while halted.is_none() || safe_s.is_none() {
@@ -427,13 +418,20 @@ fn killing_the_planner_or_the_driver_halts_the_set() {
 
 /// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`.
 fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
+    start_set_with(prefix, config, &[], &[])
+}
+
+/// [`start_set`] with extra arguments for the planner and the simulator.
+fn start_set_with(prefix: &str, config: &str, planner: &[&str], sim: &[&str]) -> Vec<Proc> {
     let lockstep = ["--config", config, "--clock", "lockstep"];
+    let planner_args = [&["--config", config][..], planner].concat();
+    let sim_args = [&lockstep[..], sim].concat();
     vec![
         Proc::start(&binary("exc-supervisor"), &lockstep, prefix),
-        Proc::start(&binary("exc-planner"), &["--config", config], prefix),
+        Proc::start(&binary("exc-planner"), &planner_args, prefix),
         Proc::start(&binary("exc-controller"), &lockstep, prefix),
         Proc::start(&binary("exc-sensor-driver"), &lockstep, prefix),
-        Proc::start(&binary("exc-sim"), &lockstep, prefix),
+        Proc::start(&binary("exc-sim"), &sim_args, prefix),
     ]
 }
 
@@ -743,19 +741,8 @@ fn the_planner_stops_lowering_the_plan_at_its_depth_limit() {
     let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
     let plans = bus.subscriber(&channels::NOMINAL_PLAN).unwrap();
     let controller_statuses = bus.subscriber(&channels::CONTROLLER_STATUS).unwrap();
-    let lockstep = ["--config", config, "--clock", "lockstep"];
     // The first cut goes ≈ 0.4 m down; the limit is 0.1 m.
-    let _set = [
-        Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
-        Proc::start(
-            &binary("exc-planner"),
-            &["--config", config, "--max-lowering-m", "0.1"],
-            &prefix,
-        ),
-        Proc::start(&binary("exc-controller"), &lockstep, &prefix),
-        Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
-        Proc::start(&binary("exc-sim"), &lockstep, &prefix),
-    ];
+    let _set = start_set_with(&prefix, config, &["--max-lowering-m", "0.1"], &[]);
     let deadline = Instant::now() + Duration::from_secs(90);
     let refused = loop {
         assert!(Instant::now() < deadline, "no plan for cycle 1");
