@@ -27,7 +27,14 @@ fn exc_json(args: &[&str]) -> Vec<serde_json::Value> {
 
 #[test]
 fn exc_run_digs_one_cycle_in_lockstep_and_reports_it_as_json() {
-    let lines = exc_json(&["run", "--clock", "lockstep", "--json"]);
+    let lines = exc_json(&[
+        "run",
+        "--clock",
+        "lockstep",
+        "--planner",
+        "taught",
+        "--json",
+    ]);
     let stdout = format!("{lines:?}");
     assert_eq!(lines.len(), 2, "{stdout}");
     let cycle = &lines[0];
@@ -95,6 +102,8 @@ fn lockstep_overloads_are_those_of_the_headless_loop() {
         "run",
         "--clock",
         "lockstep",
+        "--planner",
+        "taught",
         "--scenario",
         "buried-pipe",
         "--mode",
@@ -151,4 +160,58 @@ fn exc_run_digs_a_trench_cycle_after_cycle_and_pours_each_load_into_the_truck() 
     let total = f(summary, "total_payload_t");
     assert!((total - f(one, "payload_t") - f(two, "payload_t")).abs() < 1e-9);
     assert!(f(summary, "m3_per_h") > 0.0);
+}
+
+#[test]
+fn the_learned_planner_digs_a_slope_it_was_not_trained_on_without_overload() {
+    // The shipped model's card: 20° slopes were held out of its training.
+    let card = std::fs::read_to_string(workspace().join("config/planner/model.toml")).unwrap();
+    let card: toml::Value = toml::from_str(&card).unwrap();
+    let training = &card["training"];
+    let trained: Vec<&str> = training["train_terrains"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert!(!trained.contains(&"slope-20"), "{trained:?}");
+    // A uniform 20° face from 4.5 m, the start posture above it.
+    let lines = exc_json(&[
+        "run",
+        "--clock",
+        "lockstep",
+        "--scenario",
+        "slope-clay",
+        "--set",
+        "terrain.slope_deg=20",
+        "--set",
+        "terrain.slope_start_x_m=4.5",
+        "--json",
+    ]);
+    let cycle = &lines[0];
+    println!("{cycle}");
+    assert_eq!(cycle["halted"], false, "{cycle}");
+    assert_eq!(cycle["overload_events"], 0, "{cycle}");
+    let payload = cycle["payload_t"].as_f64().unwrap();
+    assert!(payload > 2.5, "{payload}");
+}
+
+#[test]
+fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
+    // The 30° face of slope-clay begins at 6 m, inside the scanned strip: a line and a
+    // Gaussian cannot fit the knee, the features are invalid, the planner plans nothing.
+    let output = std::process::Command::new(binary("exc"))
+        .args(["run", "--clock", "lockstep", "--scenario", "slope-clay"])
+        .current_dir(workspace())
+        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("noplan"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("the planner has no plan for cycle 1: features: fit residual"),
+        "{stderr}"
+    );
+    // The controller held: it never started a cycle.
+    assert!(stderr.contains("plan refused"), "{stderr}");
 }

@@ -51,6 +51,10 @@ struct Args {
     /// `realtime` or `lockstep` (heartbeats follow the state's stamps).
     #[arg(long, default_value = "realtime")]
     clock: ClockMode,
+    /// Follow `modulation.taught_pattern` (the taught paths' pattern) instead of the
+    /// experts' `modulation.pattern`: for a planner serving taught paths.
+    #[arg(long)]
+    taught_pattern: bool,
     /// A state later than this counts as a missed input deadline.
     #[arg(long, default_value_t = 5)]
     state_deadline_ms: u64,
@@ -65,7 +69,12 @@ fn build(args: &Args) -> anyhow::Result<Controller> {
     let dir = &args.config;
     let control = ControlConfig::load(&dir.join("control.toml"))?;
     let dmp = DmpConfig::load(&dir.join("dmp.toml"))?;
-    let pattern = ForcePattern::load(&dir.join(&control.modulation.pattern))?;
+    let pattern_file = if args.taught_pattern {
+        &control.modulation.taught_pattern
+    } else {
+        &control.modulation.pattern
+    };
+    let pattern = ForcePattern::load(&dir.join(pattern_file))?;
     let params = exc_model::MachineParams::load(dir.join("excavator.toml"))?;
     let model = exc_model::ExcavatorModel::new(&params)?;
     let scale = control.pattern_scale(&args.soil)?;

@@ -1,16 +1,20 @@
 //! The planner process (DESIGN §1): serves the nominal plan — three tip DMPs, the slopes
-//! the modulator bends against — of each cycle. For now the plan is the scenario's taught
-//! path imitated as DMPs (the learning issue swaps the source, not the process).
+//! the modulator bends against — of each cycle.
 //!
-//! * Cycle 0 is the taught plan as it is. When the controller reports a cycle `Done`,
-//!   the next cycle's plan is the taught one moved by how much the ground under its
-//!   footprint has gone down (or up) since the first LiDAR scan: the median height of
-//!   the scan points there (`exc_control::plan::surface_z_m`). Without a usable scan, or
-//!   deeper than `--max-lowering-m`, the next plan is marked invalid with the reason, and
-//!   the controller does not start it.
-//! * The current plan is re-offered every 100 ms, so a controller that starts or
-//!   restarts late still gets it; the controller starts a cycle only on a new cycle
-//!   number.
+//! * Learned (the default): the model of `--model` (an MLP trained by `exc train` on
+//!   operator cycles, exc-policy) turns the latest valid LiDAR terrain features into the
+//!   cycle's DMP, placed on the ground the features describe. Without valid features there
+//!   is no plan: an invalid plan says why, the controller holds, and when valid features
+//!   arrive the plan follows (under a new cycle number: the controller refuses a cycle
+//!   once).
+//! * `--taught`: the scenario's taught path as DMPs. Cycle 0 is the path as it is; each
+//!   next one is moved by how much the ground under its footprint has gone down since the
+//!   first LiDAR scan (`exc_control::plan::surface_z_m`).
+//!
+//! Either way the next cycle's plan is made when the controller reports a cycle `Done`;
+//! a plan whose start is more than `--max-lowering-m` below the first ground seen is
+//! invalid. The current plan is re-offered every 100 ms, so a controller that starts or
+//! restarts late still gets it; the controller starts a cycle only on a new cycle number.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -21,8 +25,11 @@ use clap::Parser;
 
 use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, Replay, monotonic_ns};
 use exc_control::plan::{shifted_up, surface_z_m};
+use exc_dmp::DmpConfig;
 use exc_headless::CycleSetup;
-use exc_messages::{CyclePhase, Name, NominalPlan, channels};
+use exc_learn::learned::{input_of_features, plan_of, surface_of};
+use exc_messages::{CyclePhase, Header, Name, NominalPlan, TerrainFeatures, channels};
+use exc_policy::{Policy, Surface};
 
 /// How often the current plan is offered again.
 const REOFFER: Duration = Duration::from_millis(100);
@@ -44,6 +51,84 @@ struct Args {
     /// (config/excavator.toml), less a cut, the bucket and a margin.
     #[arg(long, default_value_t = 5.0)]
     max_lowering_m: f64,
+    /// The learned planner's model card (weights next to it, `exc train`).
+    #[arg(long, default_value = "config/planner/model.toml")]
+    model: PathBuf,
+    /// Serve the scenario's taught path instead of the learned plan.
+    #[arg(long)]
+    taught: bool,
+}
+
+/// The learned planner: the model, the DMP settings and what the LiDAR has shown.
+struct Learned {
+    policy: Policy,
+    dmp: DmpConfig,
+    max_lowering_m: f64,
+    /// The latest features, valid or not.
+    latest: Option<TerrainFeatures>,
+    /// The ground of the first valid features (for the lowering limit).
+    first: Option<Surface>,
+}
+
+fn invalid(cycle: u64, reason: &str, like: &NominalPlan) -> NominalPlan {
+    NominalPlan {
+        cycle,
+        valid: false,
+        invalid_reason: Name::new(reason),
+        ..*like
+    }
+}
+
+impl Learned {
+    fn features(&mut self, features: TerrainFeatures) {
+        if features.valid && self.first.is_none() {
+            self.first = Some(surface_of(&features));
+        }
+        self.latest = Some(features);
+    }
+
+    /// The plan of `cycle` from the latest features, or an invalid one saying why not.
+    fn plan(&self, cycle: u64, like: &NominalPlan) -> NominalPlan {
+        let features = match &self.latest {
+            None => return invalid(cycle, "no terrain features yet", like),
+            Some(f) if !f.valid => {
+                return invalid(
+                    cycle,
+                    &format!("features: {}", f.invalid_reason.as_str()),
+                    like,
+                );
+            }
+            Some(f) => f,
+        };
+        let params = match self.policy.predict(&input_of_features(features)) {
+            Ok(p) => p,
+            Err(e) => return invalid(cycle, &format!("model: {e}"), like),
+        };
+        let surface = surface_of(features);
+        if let Some(first) = &self.first {
+            let down = first.z_at(params.start_x_m) - surface.z_at(params.start_x_m);
+            if down > self.max_lowering_m {
+                return invalid(
+                    cycle,
+                    &format!("{down:.2} m down, limit {:.2} m", self.max_lowering_m),
+                    like,
+                );
+            }
+        }
+        let header = Header {
+            source: Name::new("planner"),
+            ..Default::default()
+        };
+        plan_of(
+            &params,
+            &surface,
+            features.slope_rad,
+            &self.dmp,
+            header,
+            cycle,
+        )
+        .unwrap_or_else(|e| invalid(cycle, &format!("plan: {e}"), like))
+    }
 }
 
 fn main() -> ExitCode {
@@ -92,25 +177,47 @@ fn plan(args: &Args) -> anyhow::Result<()> {
     let setup = CycleSetup::load(&args.config, &args.scenario, &args.sets)
         .context("cannot build the planner")?;
     let taught = setup.nominal_plan()?;
+    let mut learned = if args.taught {
+        None
+    } else {
+        let policy = Policy::load(&args.model)
+            .with_context(|| format!("cannot load the planner's model {}", args.model.display()))?;
+        policy
+            .check_dmp(setup.dmp.tau_s, setup.dmp.basis, setup.dmp.gains.alpha_s)
+            .with_context(|| format!("{} does not fit config/dmp.toml", args.model.display()))?;
+        tracing::info!(model = %args.model.display(), trained_on = %policy.card.trained_on, "learned planner");
+        Some(Learned {
+            policy,
+            dmp: setup.dmp,
+            max_lowering_m: args.max_lowering_m,
+            latest: None,
+            first: None,
+        })
+    };
     let footprint = (taught.dims[0].start, taught.dims[0].goal);
     let bus = Bus::open("planner")?;
     let mut plans = bus.publisher(&channels::NOMINAL_PLAN)?;
     let statuses = bus.subscriber(&channels::CONTROLLER_STATUS)?;
+    let features = bus.subscriber(&channels::TERRAIN_FEATURES)?;
     let clouds = bus.cloud_subscriber(Replay::None)?;
     let clock = RealtimeClock;
     let process = ProcessLoop::new(&bus, &clock)?;
     let reoffer = process.every(REOFFER)?;
     let on_status = process.on_data(&statuses)?;
+    let on_features = process.on_data(&features)?;
     let on_cloud = process.on_cloud(&clouds)?;
-    let mut current = taught;
+    let mut current = match &learned {
+        Some(l) => l.plan(0, &taught),
+        None => taught,
+    };
     plans.publish(current, monotonic_ns())?;
-    tracing::info!(scenario = %args.scenario, cycle = current.cycle, "plan served");
-    // The ground under the footprint: at the first scan, and at the latest.
+    log_plan(&current);
+    // Taught plans: the ground under the footprint at the first scan, and at the latest.
     let (mut first_z, mut latest_z) = (None::<f64>, None::<f64>);
     let mut failure = None;
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
-            // Scans first: the one taken before a `Done` status is in by then.
+            // Scans and features first: the ones taken before a `Done` are in by then.
             if wake.is(&on_cloud) {
                 while clouds.receive_with(|_, points| {
                     let xz = points.iter().map(|p| (f64::from(p.x_m), f64::from(p.z_m)));
@@ -120,32 +227,43 @@ fn plan(args: &Args) -> anyhow::Result<()> {
                     }
                 })? {}
             }
+            if wake.is(&on_features) {
+                while let Some(f) = features.receive()? {
+                    if let Some(l) = learned.as_mut() {
+                        l.features(f);
+                    }
+                }
+                // A plan that could not be made is made as soon as it can.
+                if let Some(l) = &learned
+                    && !current.valid
+                {
+                    let next = l.plan(current.cycle + 1, &current);
+                    if next.valid {
+                        current = next;
+                        plans.publish(current, monotonic_ns())?;
+                        log_plan(&current);
+                    } else if next.invalid_reason != current.invalid_reason {
+                        // Still none, for another reason: say the new one.
+                        current.invalid_reason = next.invalid_reason;
+                        plans.publish(current, monotonic_ns())?;
+                        log_plan(&current);
+                    }
+                }
+            }
             if wake.is(&on_status) {
                 while let Some(s) = statuses.receive()? {
-                    if s.phase == CyclePhase::Done && s.cycle == current.cycle {
-                        current = next_plan(
-                            &taught,
-                            current.cycle + 1,
-                            (first_z, latest_z),
-                            args.max_lowering_m,
-                        );
+                    if s.phase == CyclePhase::Done && s.cycle == current.cycle && current.valid {
+                        current = match &learned {
+                            Some(l) => l.plan(current.cycle + 1, &current),
+                            None => next_plan(
+                                &taught,
+                                current.cycle + 1,
+                                (first_z, latest_z),
+                                args.max_lowering_m,
+                            ),
+                        };
                         plans.publish(current, monotonic_ns())?;
-                        match (first_z, latest_z) {
-                            _ if !current.valid => tracing::warn!(
-                                cycle = current.cycle,
-                                reason = current.invalid_reason.as_str(),
-                                "no plan"
-                            ),
-                            (Some(a), Some(b)) => tracing::info!(
-                                cycle = current.cycle,
-                                moved_m = format!("{:+.3}", b - a),
-                                "plan served"
-                            ),
-                            _ => tracing::warn!(
-                                cycle = current.cycle,
-                                "no usable LiDAR scan: the plan is invalid"
-                            ),
-                        }
+                        log_plan(&current);
                     }
                 }
             }
@@ -159,5 +277,23 @@ fn plan(args: &Args) -> anyhow::Result<()> {
     match failure {
         Some(error) => Err(error),
         None => Ok(()),
+    }
+}
+
+fn log_plan(plan: &NominalPlan) {
+    if plan.valid {
+        tracing::info!(
+            cycle = plan.cycle,
+            start_x_m = format!("{:.2}", plan.dims[0].start),
+            start_z_m = format!("{:.2}", plan.dims[1].start),
+            terrain_slope_deg = format!("{:.1}", plan.terrain_slope_rad.to_degrees()),
+            "plan served"
+        );
+    } else {
+        tracing::warn!(
+            cycle = plan.cycle,
+            reason = plan.invalid_reason.as_str(),
+            "no plan"
+        );
     }
 }

@@ -39,8 +39,12 @@ pub struct Tracking {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModulationConfig {
-    /// The expert force pattern, relative to the configuration directory.
+    /// The expert force pattern the process set's controller follows (the learned
+    /// planner's expert-like paths), relative to the configuration directory.
     pub pattern: PathBuf,
+    /// The pattern of the scenarios' taught paths (`exc sim`): a path's pattern must come
+    /// from paths like it.
+    pub taught_pattern: PathBuf,
     /// f_margin of eq. 3.1 (N): the force error at which the feedback saturates.
     pub f_margin_n: f64,
     /// Estimated tip force (N) that marks ground contact: the pattern's time starts there.

@@ -91,7 +91,8 @@ impl CycleSetup {
         let control =
             ControlConfig::load(&config_dir.join("control.toml")).map_err(config_error)?;
         let dmp = DmpConfig::load(&config_dir.join("dmp.toml")).map_err(config_error)?;
-        let pattern_path = config_dir.join(&control.modulation.pattern);
+        // The taught paths follow the taught cycle's pattern (see control.toml).
+        let pattern_path = config_dir.join(&control.modulation.taught_pattern);
         let pattern = ForcePattern::load(&pattern_path).map_err(config_error)?;
         let file = &sim.scenario.trajectory.file;
         let path = if file.contains('/') {

@@ -136,11 +136,15 @@ fn a_bad_configuration_is_refused_at_start_naming_the_key() {
             .to_string();
         assert!(e.contains(needle), "{file}: {e}");
     };
-    spoil("expert/pattern.toml", &|_| String::new(), "pattern.toml");
     spoil(
-        "expert/pattern.toml",
+        "expert/taught-pattern.toml",
+        &|_| String::new(),
+        "taught-pattern.toml",
+    );
+    spoil(
+        "expert/taught-pattern.toml",
         &|t| t.replacen("mean_n = ", "mean_n = -", 2),
-        "pattern.toml",
+        "taught-pattern.toml",
     );
     spoil(
         "dmp.toml",

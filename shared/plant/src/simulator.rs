@@ -210,6 +210,11 @@ impl Simulator {
         &self.plant
     }
 
+    /// The plant onto fresh ground (see [`Plant::replace_terrain`]).
+    pub fn replace_terrain(&mut self, terrain: crate::terrain::Terrain) -> Result<(), PlantError> {
+        self.plant.replace_terrain(terrain)
+    }
+
     /// Times the machine stopped because actuator commands stopped coming for longer than
     /// [`COMMAND_TIMEOUT_STEPS`].
     pub fn command_timeouts(&self) -> u64 {

@@ -235,6 +235,28 @@ impl Plant {
         &self.terrain
     }
 
+    /// Moves the machine onto fresh ground: `terrain` replaces the current one (an
+    /// operator who has dug a spot out tracks or swings to the next strip; the arm's
+    /// state and the soil ledger carry on). Refused while the bucket cuts or touches the
+    /// ground, or with a grid of another size.
+    pub fn replace_terrain(&mut self, terrain: Terrain) -> Result<(), PlantError> {
+        if self.truth.cut_depth_m > 0.0 || self.truth.contact_force_n.norm() > 0.0 {
+            return Err(PlantError::Config(
+                "the terrain can only be replaced with the bucket out of the ground".into(),
+            ));
+        }
+        if terrain.cell_count() != self.terrain.cell_count()
+            || terrain.x_min_m() != self.terrain.x_min_m()
+        {
+            return Err(PlantError::Config(
+                "the new terrain must have the grid of the old one".into(),
+            ));
+        }
+        self.terrain = terrain;
+        self.obstacle_entry = None;
+        Ok(())
+    }
+
     /// The arm (model and state).
     pub fn arm(&self) -> &HydraulicArm {
         &self.arm

@@ -30,7 +30,7 @@ mod read;
 mod schema;
 mod write;
 
-pub use read::{LogMessage, ReadLog, RecoverReport, read_log, recover};
+pub use read::{LogMessage, LogSummary, ReadLog, RecoverReport, read_log, recover, visit_log};
 pub use schema::decode_cloud;
 pub use write::{ChannelCounts, McapLog, RECORDER_METADATA, topic_of};
 

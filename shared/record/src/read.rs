@@ -79,21 +79,74 @@ pub fn read_log(bytes: &[u8]) -> Result<ReadLog, LogError> {
             }
         }
     }
+    log.metadata = read_metadata(bytes, &mut log.truncated)?;
+    Ok(log)
+}
+
+/// The metadata records of `bytes`; a truncation sets `truncated` (if not set yet).
+fn read_metadata(
+    bytes: &[u8],
+    truncated: &mut Option<String>,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, LogError> {
+    let mut metadata = BTreeMap::new();
     let reader = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
         .map_err(|e| LogError::NotMcap(e.to_string()))?;
     for record in reader {
         match record {
-            Ok(mcap::records::Record::Metadata(metadata)) => {
-                log.metadata.insert(metadata.name, metadata.metadata);
+            Ok(mcap::records::Record::Metadata(m)) => {
+                metadata.insert(m.name, m.metadata);
             }
             Ok(_) => {}
             Err(error) => {
-                log.truncated.get_or_insert_with(|| error.to_string());
+                truncated.get_or_insert_with(|| error.to_string());
                 break;
             }
         }
     }
-    Ok(log)
+    Ok(metadata)
+}
+
+/// What [`visit_log`] found besides the messages.
+#[derive(Debug, Clone, Default)]
+pub struct LogSummary {
+    /// Metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Each topic's channel metadata (the writer's header metadata, rate).
+    pub channel_metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Why reading stopped before the end, if it did.
+    pub truncated: Option<String>,
+}
+
+/// Streams the messages of `bytes` in file order to `visit(topic, log_time_ns, data)`
+/// without keeping them (a long log need not fit in memory as JSON), stopping cleanly at
+/// a truncation, which the summary reports.
+pub fn visit_log(
+    bytes: &[u8],
+    mut visit: impl FnMut(&str, u64, &[u8]),
+) -> Result<LogSummary, LogError> {
+    check_magic(bytes)?;
+    let mut summary = LogSummary::default();
+    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| LogError::NotMcap(e.to_string()))?;
+    for message in stream {
+        match message {
+            Ok(message) => {
+                let topic = &message.channel.topic;
+                if !summary.channel_metadata.contains_key(topic) {
+                    summary
+                        .channel_metadata
+                        .insert(topic.clone(), message.channel.metadata.clone());
+                }
+                visit(topic, message.log_time, &message.data);
+            }
+            Err(error) => {
+                summary.truncated = Some(error.to_string());
+                break;
+            }
+        }
+    }
+    summary.metadata = read_metadata(bytes, &mut summary.truncated)?;
+    Ok(summary)
 }
 
 /// What [`recover`] did.

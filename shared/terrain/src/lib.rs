@@ -243,6 +243,24 @@ pub enum Invalid {
     NotFinite,
 }
 
+/// The least-squares line z = a x + b of the profile and its RMS residual.
+pub fn fit_line(profile: &[(f64, f64)]) -> (f64, f64, f64) {
+    let n = profile.len().max(1) as f64;
+    let (mx, mz) = profile
+        .iter()
+        .fold((0.0, 0.0), |(x, z), p| (x + p.0 / n, z + p.1 / n));
+    let (sxz, sxx) = profile.iter().fold((0.0, 0.0), |(xz, xx), p| {
+        (xz + (p.0 - mx) * (p.1 - mz), xx + (p.0 - mx) * (p.0 - mx))
+    });
+    let a = if sxx > 0.0 { sxz / sxx } else { 0.0 };
+    let b = mz - a * mx;
+    let sq: f64 = profile
+        .iter()
+        .map(|&(x, z)| (z - (a * x + b)).powi(2))
+        .sum();
+    (a, b, (sq / n).sqrt())
+}
+
 /// Fits the profile: the line by least squares, then line and Gaussian by LM.
 pub fn fit(profile: &[(f64, f64)], config: &FeatureConfig) -> Result<Fit, Invalid> {
     if profile.len() < config.min_cells {
@@ -252,14 +270,8 @@ pub fn fit(profile: &[(f64, f64)], config: &FeatureConfig) -> Result<Fit, Invali
         });
     }
     let n = profile.len() as f64;
-    let (mx, mz) = profile
-        .iter()
-        .fold((0.0, 0.0), |(x, z), p| (x + p.0 / n, z + p.1 / n));
-    let (sxz, sxx) = profile.iter().fold((0.0, 0.0), |(xz, xx), p| {
-        (xz + (p.0 - mx) * (p.1 - mz), xx + (p.0 - mx) * (p.0 - mx))
-    });
-    let a0 = if sxx > 0.0 { sxz / sxx } else { 0.0 };
-    let b0 = mz - a0 * mx;
+    let (a0, b0, _) = fit_line(profile);
+    let mx = profile.iter().map(|p| p.0).sum::<f64>() / n;
     // The deepest point below the line starts the Gaussian.
     let (x_deep, r_deep) = profile
         .iter()
@@ -339,6 +351,30 @@ pub fn extract(points: &[LidarPoint], scan_seq: u64, config: &FeatureConfig) -> 
     let dip = result.amplitude_m < -config.min_dip_m
         && (sigma_lo..=sigma_hi).contains(&result.sigma_m)
         && (x_first..=x_last).contains(&result.center_m);
+    // Without a plausible dip the Gaussian may have bent the line (a wide one can stand
+    // in for part of a slope): the ground is then the straight line alone, if it fits.
+    let result = if dip {
+        result
+    } else {
+        let (a, b, rms_m) = fit_line(&profile);
+        if !(rms_m.is_finite() && rms_m <= config.max_rms_m) {
+            features.invalid_reason = Name::new(
+                &Invalid::Residual {
+                    rms_m,
+                    max_m: config.max_rms_m,
+                }
+                .to_string(),
+            );
+            return features;
+        }
+        Fit {
+            a,
+            b,
+            amplitude_m: 0.0,
+            rms_m,
+            ..result
+        }
+    };
     features.valid = true;
     features.slope_rad = result.a.atan();
     features.max_depth_m = if dip { result.amplitude_m } else { 0.0 };

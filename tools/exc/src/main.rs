@@ -5,12 +5,16 @@
 //! (a critical process died, a write failed), 2 bad input (flags, files, config).
 
 mod bench;
+mod dataset;
+mod demos;
 mod launch;
+mod parallel;
 mod recover;
 mod reset;
 mod run;
 mod sim;
 mod topics;
+mod train;
 
 use std::process::ExitCode;
 
@@ -42,6 +46,12 @@ enum Command {
     Reset(reset::Args),
     /// One digging cycle headless, in one process.
     Sim(sim::Args),
+    /// Simulated operators dig on flat ground and slopes; one MCAP log each.
+    Demos(demos::Args),
+    /// Operator logs → training set, expert force pattern and operators' table.
+    Dataset(dataset::Args),
+    /// Train the planner's MLP on a dataset (behaviour cloning).
+    Train(train::Args),
     /// Rewrite a truncated MCAP log (a killed recorder, a full disk) into a valid one.
     Recover(recover::Args),
     /// Measure latency and throughput (DESIGN §12).
@@ -75,6 +85,9 @@ fn main() -> ExitCode {
         Command::Reset(args) => reset::main(args),
         Command::Recover(args) => recover::main(args),
         Command::Sim(args) => sim::main(args),
+        Command::Demos(args) => demos::main(args),
+        Command::Dataset(args) => dataset::main(args),
+        Command::Train(args) => train::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchPeer(args) => bench::peer(args),
     };

@@ -36,7 +36,7 @@ pub struct Args {
     /// The process set.
     #[arg(long, default_value = "config/sim.toml")]
     config: PathBuf,
-    /// Cycles to dig: each returns to the (lowered) taught start, digs, pours into the truck.
+    /// Cycles to dig: each starts where its plan says, digs, pours into the truck.
     #[arg(long, default_value_t = 1)]
     cycles: u32,
     /// `realtime` (the simulator at 1 kHz) or `lockstep` (as fast as the set exchanges).
@@ -48,6 +48,15 @@ pub struct Args {
     /// Scenario under `config/scenarios/`.
     #[arg(long, default_value = "flat-clay")]
     scenario: String,
+    /// Override a scenario key for the simulator, e.g. `--set terrain.slope_deg=20`
+    /// (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// `learned` (the shipped model turns the LiDAR's terrain features into each plan;
+    /// the controller follows the experts' force pattern) or `taught` (the scenario's
+    /// taught path and its own pattern, as `exc sim` runs it).
+    #[arg(long, default_value = "learned", value_parser = ["learned", "taught"])]
+    planner: String,
     /// Record every channel to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
@@ -55,6 +64,9 @@ pub struct Args {
     #[arg(long)]
     json: bool,
 }
+
+/// How long the planner may have no plan for the next cycle before the run gives up.
+const NO_PLAN_GRACE: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// Sets `flag value` in `args`, replacing a value already given.
 fn set_flag(args: &mut Vec<String>, flag: &str, value: &str) {
@@ -79,7 +91,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     launch::status_to_stderr();
     let mut set = launch::load(&args.config)?;
     let config_dir = PathBuf::from("config");
-    let scenario = Scenario::load(&config_dir.join("scenarios"), &args.scenario, &[])
+    let scenario = Scenario::load(&config_dir.join("scenarios"), &args.scenario, &args.sets)
         .map_err(|e| InputError(e.to_string()))?;
     let clock = match args.clock {
         ClockMode::Realtime => "realtime",
@@ -90,10 +102,21 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         "exc-sim" => {
             set_flag(process_args, "--clock", clock);
             set_flag(process_args, "--scenario", &args.scenario);
+            for set in &args.sets {
+                process_args.push("--set".into());
+                process_args.push(set.clone());
+            }
             true
         }
         "exc-planner" => {
             set_flag(process_args, "--scenario", &args.scenario);
+            for set in &args.sets {
+                process_args.push("--set".into());
+                process_args.push(set.clone());
+            }
+            if args.planner == "taught" && !process_args.iter().any(|a| a == "--taught") {
+                process_args.push("--taught".into());
+            }
             true
         }
         "exc-controller" | "exc-sensor-driver" | "exc-supervisor" => {
@@ -101,6 +124,10 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             if binary == "exc-controller" {
                 set_flag(process_args, "--soil", &scenario.soil.preset);
                 set_flag(process_args, "--mode", &args.mode);
+                if args.planner == "taught" && !process_args.iter().any(|a| a == "--taught-pattern")
+                {
+                    process_args.push("--taught-pattern".into());
+                }
             }
             true
         }
@@ -129,6 +156,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let plans = bus.subscriber(&channels::NOMINAL_PLAN)?;
     // The planner's reason when it has no plan for the cycle the run waits on.
     let mut no_plan: Option<String> = None;
+    let mut invalid_since: Option<(Instant, String)> = None;
     // A cycle whose tip never rises 0.5 m above the ground (a plan made for other ground)
     // is weighed when the plan and its overtime are over, as `exc sim` does.
     let weigh_by_steps = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
@@ -175,16 +203,25 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             printed += 1;
         }
         // A cycle the planner cannot plan will never come.
+        // (The learned planner has none until the LiDAR's first valid features: a plan
+        // that stays invalid for NO_PLAN_GRACE ends the run with its reason.)
         while let Some(p) = plans.receive()? {
-            if !p.valid && p.cycle as usize == printed && printed < wanted {
-                no_plan = Some(format!(
+            if p.valid {
+                invalid_since = None;
+            } else if printed < wanted {
+                let why = format!(
                     "the planner has no plan for cycle {}: {}",
-                    p.cycle + 1,
+                    printed + 1,
                     p.invalid_reason.as_str()
-                ));
+                );
+                let since = invalid_since.take().map_or_else(Instant::now, |(t, _)| t);
+                invalid_since = Some((since, why));
             }
         }
-        if no_plan.is_some() {
+        if let Some((since, why)) = &invalid_since
+            && since.elapsed() > NO_PLAN_GRACE
+        {
+            no_plan = Some(why.clone());
             return Ok(Some(ExitCode::FAILURE));
         }
         if let Some(s) = statuses.latest()?

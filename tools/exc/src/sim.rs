@@ -54,7 +54,7 @@ pub struct Args {
     #[arg(long)]
     record: Option<PathBuf>,
     /// Write the cycle's estimated tip-force profile (ground contact to 0.5 m above
-    /// ground, normalised to 6.5 s) as a force-pattern file, e.g. `config/expert/pattern.toml`.
+    /// ground, normalised to 6.5 s) as a force-pattern file, e.g. `config/expert/taught-pattern.toml`.
     #[arg(long, value_name = "FILE")]
     pattern_out: Option<PathBuf>,
     /// Print JSON on stdout.

@@ -143,6 +143,8 @@ pub struct RunMeter {
     /// Steps after which a cycle that never rose to the weighing height is weighed.
     weigh_by_steps: u64,
     current: Current,
+    /// The plan cycle the current cycle follows, once the controller has reported it.
+    plan_cycle: Option<u64>,
     /// The stamp at which the controller reported the current cycle `Done`.
     done_stamp_ns: Option<u64>,
     finished: Vec<CycleNumbers>,
@@ -158,14 +160,24 @@ impl RunMeter {
             current: Current::new(1, 0, 0.0),
             done_stamp_ns: None,
             finished: Vec::new(),
+            plan_cycle: None,
         }
     }
 
     /// A controller status: `Done` for the cycle being measured ends it at its stamp.
     /// Statuses must be given before the truth received with them.
     pub fn on_status(&mut self, status: &ControllerStatus) {
-        // Plan cycles count from 0; ours from 1.
-        let ours = u64::from(self.current.number) - 1;
+        // The plan cycle being measured is the first one the controller reports working
+        // on (plan numbers need not follow ours: a planner that had no plan moves on to a
+        // new number).
+        let ours = match self.plan_cycle {
+            Some(cycle) => cycle,
+            None if status.phase != CyclePhase::Idle => {
+                self.plan_cycle = Some(status.cycle);
+                status.cycle
+            }
+            None => return,
+        };
         if status.cycle != ours {
             return;
         }
@@ -196,6 +208,7 @@ impl RunMeter {
             );
             self.current = Current::new(next, step, dumped);
             self.done_stamp_ns = None;
+            self.plan_cycle = None;
         }
         let c = &mut self.current;
         if c.plan_step.is_none() && c.plan_stamp_ns.is_some_and(|p| t.header.stamp_ns >= p) {

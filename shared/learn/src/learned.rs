@@ -1,0 +1,365 @@
+//! Behaviour cloning (thesis §3.2): the dataset's cycles as model inputs (terrain
+//! features) and outputs (DMP parameters), training with a held-out set of terrains, and
+//! the way back from the model's output to a nominal plan on the ground the LiDAR sees —
+//! the planner's path and the evaluation's.
+
+use exc_dmp::{Dmp, DmpConfig};
+use exc_messages::{DmpParameters, FixedVec, Header, NominalPlan, TerrainFeatures};
+use exc_policy::{
+    CycleParameters, DmpCard, Mlp, ModelCard, Normalisation, Policy, Surface, TrainSettings,
+    TrainingCard, matrix,
+};
+
+use crate::LearnError;
+use crate::dataset::{NORMALISED_S, PROFILE_SAMPLES, Sample};
+
+/// The fitted ground of a feature message.
+pub fn surface_of(features: &TerrainFeatures) -> Surface {
+    Surface {
+        line_slope: features.line_slope,
+        line_offset_m: features.line_offset_m,
+        amplitude_m: features.gaussian_amplitude_m,
+        center_m: features.gaussian_center_m,
+        sigma_m: features.gaussian_sigma_m,
+    }
+}
+
+/// The model's inputs for a sample (see [`exc_policy::INPUTS`]).
+pub fn input_of(sample: &Sample) -> Vec<f64> {
+    vec![sample.features.slope_rad, sample.features.max_depth_m]
+}
+
+/// The model's inputs for live features.
+pub fn input_of_features(features: &TerrainFeatures) -> Vec<f64> {
+    vec![features.slope_rad, features.max_depth_m]
+}
+
+/// A sample's cycle as the model's output.
+pub fn parameters_of(sample: &Sample) -> CycleParameters {
+    let [x, z, phi] = &sample.dmp;
+    CycleParameters {
+        start_x_m: x.start,
+        start_height_m: z.start - sample.features.surface.z_at(x.start),
+        start_phi_rad: phi.start,
+        goal_minus_start: [x.goal - x.start, z.goal - z.start, phi.goal - phi.start],
+        forcing: [x, z, phi].map(|d| {
+            let a = exc_dmp::amplitude(d.start, d.goal);
+            d.weights.iter().map(|w| w * a).collect()
+        }),
+    }
+}
+
+/// The three DMPs of `params` on `surface`.
+fn dmps_of(
+    params: &CycleParameters,
+    surface: &Surface,
+    dmp: &DmpConfig,
+) -> Result<[Dmp; 3], LearnError> {
+    let start = [
+        params.start_x_m,
+        surface.z_at(params.start_x_m) + params.start_height_m,
+        params.start_phi_rad,
+    ];
+    let make = |d: usize| {
+        // Weights from forcing amplitudes (the DMP's amplitude a is g − y0 or its floor).
+        let goal = start[d] + params.goal_minus_start[d];
+        let a = exc_dmp::amplitude(start[d], goal);
+        let weights: Vec<f64> = params.forcing[d].iter().map(|f| f / a).collect();
+        Dmp::from_parameters(start[d], goal, &weights, dmp.tau_s, dmp.gains)
+            .map_err(|e| LearnError::Input(format!("the model's DMP {d}: {e}")))
+    };
+    Ok([make(0)?, make(1)?, make(2)?])
+}
+
+/// The nominal path of `params` on `surface`: (x, z, φ) every 50 ms over the cycle.
+pub fn path_of(
+    params: &CycleParameters,
+    surface: &Surface,
+    dmp: &DmpConfig,
+) -> Result<Vec<[f64; 3]>, LearnError> {
+    let dmps = dmps_of(params, surface, dmp)?;
+    let step = NORMALISED_S / (PROFILE_SAMPLES - 1) as f64;
+    // Integrated at 1 kHz (the controller's rate), kept every 50 ms.
+    let every = (step / 1e-3).round() as usize;
+    let rollouts: Vec<Vec<(f64, f64)>> = dmps.iter().map(|d| d.rollout(1e-3, dmp.tau_s)).collect();
+    Ok((0..PROFILE_SAMPLES)
+        .map(|k| {
+            let i = (k * every).min(rollouts[0].len() - 1);
+            [rollouts[0][i].1, rollouts[1][i].1, rollouts[2][i].1]
+        })
+        .collect())
+}
+
+/// The plan message of `params` on `surface` with the terrain's `slope_rad`.
+pub fn plan_of(
+    params: &CycleParameters,
+    surface: &Surface,
+    slope_rad: f64,
+    dmp: &DmpConfig,
+    header: Header,
+    cycle: u64,
+) -> Result<NominalPlan, LearnError> {
+    let dmps = dmps_of(params, surface, dmp)?;
+    let path = path_of(params, surface, dmp)?;
+    let mut dims = [DmpParameters::default(); 3];
+    for (dim, d) in dims.iter_mut().zip(&dmps) {
+        *dim = DmpParameters {
+            start: d.start(),
+            goal: d.goal(),
+            weights: FixedVec::from_slice(d.weights())
+                .map_err(|e| LearnError::Input(format!("plan weights: {e}")))?,
+        };
+    }
+    Ok(NominalPlan {
+        header,
+        cycle,
+        valid: true,
+        invalid_reason: exc_messages::Name::EMPTY,
+        tau_s: dmp.tau_s,
+        alpha_s: dmp.gains.alpha_s,
+        dims,
+        trajectory_slope_rad: exc_control::plan::trajectory_slope_rad(&path),
+        terrain_slope_rad: slope_rad,
+    })
+}
+
+/// RMS distance (m) between two tip paths' (x, z) positions.
+pub fn path_rmse_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    let n = a.len().min(b.len()).max(1);
+    let sum: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+        .sum();
+    (sum / n as f64).sqrt()
+}
+
+/// What to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainPlan {
+    /// Samples of these terrains are held out for validation.
+    pub validation_terrains: Vec<String>,
+    /// Only these operators' cycles are imitated (the thesis clones its experts).
+    pub operators: Vec<String>,
+    /// Hidden layer sizes.
+    pub hidden: Vec<usize>,
+    /// Seed of the initial weights.
+    pub seed: u64,
+    /// Optimiser settings.
+    pub settings: TrainSettings,
+}
+
+/// Trains the model on `samples` (see [`TrainPlan`]); `progress(epoch, train loss)`.
+pub fn train(
+    samples: &[Sample],
+    plan: &TrainPlan,
+    dmp: &DmpConfig,
+    mut progress: impl FnMut(usize, f64),
+) -> Result<Policy, LearnError> {
+    let model_error = |e: exc_policy::PolicyError| LearnError::Input(e.to_string());
+    let mine: Vec<&Sample> = samples
+        .iter()
+        .filter(|s| plan.operators.contains(&s.operator))
+        .collect();
+    let (validation, training): (Vec<&Sample>, Vec<&Sample>) = mine
+        .iter()
+        .partition(|s| plan.validation_terrains.contains(&s.terrain));
+    if training.len() < 10 {
+        return Err(LearnError::Input(format!(
+            "{} training cycles of {:?} outside the validation terrains {:?}: at least 10 needed",
+            training.len(),
+            plan.operators,
+            plan.validation_terrains
+        )));
+    }
+    if validation.is_empty() {
+        return Err(LearnError::Input(format!(
+            "no cycles of {:?} on the validation terrains {:?}",
+            plan.operators, plan.validation_terrains
+        )));
+    }
+    if let Some(bad) = mine
+        .iter()
+        .find(|s| s.dmp.iter().any(|d| d.weights.len() != dmp.basis))
+    {
+        return Err(LearnError::Input(format!(
+            "a cycle of {} has {} weights per dimension; config/dmp.toml says basis = {}",
+            bad.file,
+            bad.dmp[0].weights.len(),
+            dmp.basis
+        )));
+    }
+    let inputs = |set: &[&Sample]| set.iter().map(|s| input_of(s)).collect::<Vec<_>>();
+    let outputs = |set: &[&Sample]| {
+        set.iter()
+            .map(|s| parameters_of(s).to_vector())
+            .collect::<Vec<_>>()
+    };
+    let (train_x, train_y) = (inputs(&training), outputs(&training));
+    let (val_x, val_y) = (inputs(&validation), outputs(&validation));
+    let input_norm = Normalisation::of(&train_x).map_err(model_error)?;
+    let output_norm = Normalisation::of(&train_y).map_err(model_error)?;
+    let norm =
+        |rows: &[Vec<f64>], n: &Normalisation| rows.iter().map(|r| n.apply(r)).collect::<Vec<_>>();
+    let (n_in, n_out) = (train_x[0].len(), train_y[0].len());
+    let tx = matrix(&norm(&train_x, &input_norm), n_in).map_err(model_error)?;
+    let ty = matrix(&norm(&train_y, &output_norm), n_out).map_err(model_error)?;
+    let vx = matrix(&norm(&val_x, &input_norm), n_in).map_err(model_error)?;
+    let vy = matrix(&norm(&val_y, &output_norm), n_out).map_err(model_error)?;
+
+    let mut sizes = vec![n_in];
+    sizes.extend(&plan.hidden);
+    sizes.push(n_out);
+    let mut mlp = Mlp::new(&sizes, plan.seed).map_err(model_error)?;
+    let train_loss = mlp
+        .train(&tx, &ty, &plan.settings, &mut progress)
+        .map_err(model_error)?;
+    let validation_loss = mlp.loss(&vx, &vy).map_err(model_error)?;
+
+    let mut terrains: Vec<String> = training.iter().map(|s| s.terrain.clone()).collect();
+    terrains.sort();
+    terrains.dedup();
+    let card = ModelCard {
+        description: format!(
+            "MLP {sizes:?} (tanh): terrain features (slope, max depth) → the digging cycle's DMP \
+             (start on the ground, goal − start, {} weights per dimension), behaviour-cloned from \
+             {:?} cycles",
+            dmp.basis, plan.operators
+        ),
+        trained_on: String::new(),
+        weights: String::new(),
+        layers: sizes,
+        inputs: exc_policy::INPUTS.iter().map(|s| s.to_string()).collect(),
+        input: input_norm,
+        output: output_norm.clone(),
+        dmp: DmpCard {
+            tau_s: dmp.tau_s,
+            basis: dmp.basis,
+            alpha_s: dmp.gains.alpha_s,
+        },
+        training: TrainingCard {
+            seed: plan.seed,
+            epochs: plan.settings.epochs,
+            learning_rate: plan.settings.learning_rate,
+            train_terrains: terrains,
+            validation_terrains: plan.validation_terrains.clone(),
+            train_samples: training.len(),
+            validation_samples: validation.len(),
+            train_loss,
+            validation_loss,
+            validation_path_rmse_m: 0.0,
+            baseline_path_rmse_m: 0.0,
+        },
+    };
+    let mut policy = Policy::new(card, mlp).map_err(model_error)?;
+
+    // The held-out cycles against the paths the model plans for their terrain, and
+    // against the mean training cycle put on the same ground.
+    let mean = CycleParameters::from_vector(&output_norm.mean, dmp.basis).map_err(model_error)?;
+    let (mut model_sq, mut baseline_sq) = (0.0, 0.0);
+    for s in &validation {
+        let planned = policy.predict(&input_of(s)).map_err(model_error)?;
+        let surface = s.features.surface;
+        model_sq += path_rmse_m(&path_of(&planned, &surface, dmp)?, &s.path).powi(2);
+        baseline_sq += path_rmse_m(&path_of(&mean, &surface, dmp)?, &s.path).powi(2);
+    }
+    let n = validation.len() as f64;
+    policy.card.training.validation_path_rmse_m = (model_sq / n).sqrt();
+    policy.card.training.baseline_path_rmse_m = (baseline_sq / n).sqrt();
+    Ok(policy)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::dataset::{DmpDim, SampleFeatures};
+    use crate::operator::{CycleIntent, DigPath, Ground};
+
+    /// A cycle of the operator model on flat ground, normalised and encoded as the
+    /// dataset encodes it.
+    pub(crate) fn sample_of_flat_cut(dmp: &DmpConfig) -> Sample {
+        let intent = CycleIntent {
+            entry_x_m: 8.4,
+            depth_m: 0.45,
+            length_m: 3.3,
+            dig_s: 6.5,
+        };
+        let path = DigPath::new(intent, Ground::new(0.0, 0.05, vec![-2.0; 300]));
+        let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
+        let poses: Vec<[f64; 3]> = times
+            .iter()
+            .map(|t| {
+                let p = path.pose(path.contact_s() + t, 0.0);
+                [p.x_m, p.z_m, p.phi_rad]
+            })
+            .collect();
+        let plan = exc_control::plan::imitate_plan(&times, &poses, dmp, 0.0, Header::default(), 0)
+            .unwrap();
+        let surface = Surface {
+            line_slope: 0.0,
+            line_offset_m: -2.0,
+            amplitude_m: 0.0,
+            center_m: 7.0,
+            sigma_m: 1.0,
+        };
+        Sample {
+            file: "test".into(),
+            operator: "expert".into(),
+            terrain: "flat".into(),
+            source: "test".into(),
+            start_s: 0.0,
+            cycle_s: 6.5,
+            payload_t: None,
+            features: SampleFeatures {
+                slope_rad: 0.0,
+                max_depth_m: 0.0,
+                line_offset_m: -2.0,
+                fit_rms_m: 0.0,
+                surface,
+            },
+            start_joint_rad: [0.0; 3],
+            dmp: plan.dims.map(|d| DmpDim {
+                start: d.start,
+                goal: d.goal,
+                weights: d.weights.as_slice().to_vec(),
+            }),
+            path: (0..PROFILE_SAMPLES).map(|k| poses[k * 50]).collect(),
+            force_n: vec![0.0; PROFILE_SAMPLES],
+        }
+    }
+
+    fn dmp() -> DmpConfig {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/dmp.toml");
+        DmpConfig::load(&path).unwrap()
+    }
+
+    #[test]
+    fn a_cycle_encoded_as_model_outputs_plans_the_path_it_came_from() {
+        let dmp = dmp();
+        let sample = sample_of_flat_cut(&dmp);
+        let params = parameters_of(&sample);
+        assert!(
+            params.start_height_m.abs() < 1e-9,
+            "{}",
+            params.start_height_m
+        );
+        let back = CycleParameters::from_vector(&params.to_vector(), dmp.basis).unwrap();
+        let path = path_of(&back, &sample.features.surface, &dmp).unwrap();
+        let rmse = path_rmse_m(&path, &sample.path);
+        // 30 basis functions over the template's kinks: a few centimetres.
+        assert!(rmse < 0.06, "{rmse}");
+        // The same cycle on ground 1 m higher is the same cut 1 m higher.
+        let mut higher = sample.features.surface;
+        higher.line_offset_m += 1.0;
+        let lifted = path_of(&back, &higher, &dmp).unwrap();
+        assert!(
+            lifted
+                .iter()
+                .zip(&path)
+                .all(|(a, b)| (a[1] - b[1] - 1.0).abs() < 1e-9)
+        );
+        let plan = plan_of(&back, &higher, 0.0, &dmp, Header::default(), 3).unwrap();
+        assert!(plan.valid && plan.cycle == 3 && (plan.dims[1].start - (-1.0)).abs() < 1e-9);
+    }
+}
