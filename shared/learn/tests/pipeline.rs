@@ -159,3 +159,45 @@ fn a_log_with_a_gap_or_without_a_channel_is_refused_naming_it() {
     assert!(err.contains("/lidar/points"), "{err}");
     assert!(read_series(b"not a log").is_err());
 }
+
+#[test]
+fn the_shipped_model_plans_held_out_expert_cycles_within_a_stated_path_error() {
+    // Expert cycles on a 20° slope: a terrain the shipped model was not trained on.
+    let card = std::fs::read_to_string(config_dir().join("planner/model.toml")).unwrap();
+    assert!(
+        card.contains("validation_terrains = [\"slope-20\"]"),
+        "{card}"
+    );
+    let policy = exc_policy::Policy::load(&config_dir().join("planner/model.toml")).unwrap();
+    let demo = demo_log(20.0, 3, 1, |_| true);
+    let series = read_series(&demo.bytes).unwrap();
+    let params = exc_model::MachineParams::load(config_dir().join("excavator.toml")).unwrap();
+    let model = ExcavatorModel::new(&params).unwrap();
+    let control = ControlConfig::load(&config_dir().join("control.toml")).unwrap();
+    let dmp = DmpConfig::load(&config_dir().join("dmp.toml")).unwrap();
+    let features = features();
+    let encoder = Encoder {
+        model: &model,
+        control: &control,
+        dmp: &dmp,
+        features: &features,
+    };
+    let found = segment(&series, &model, &features);
+    let samples = encoder
+        .samples("held-out", &series, &found, &mut Vec::new())
+        .unwrap();
+    assert_eq!(samples.len(), 3);
+    for s in &samples {
+        let planned = policy.predict(&exc_learn::learned::input_of(s)).unwrap();
+        let path = exc_learn::learned::path_of(&planned, &s.features.surface, &dmp).unwrap();
+        let rmse = exc_learn::learned::path_rmse_m(&path, &s.path);
+        println!(
+            "held-out cycle at {:.1} s: planned tip path RMSE {rmse:.3} m",
+            s.start_s
+        );
+        // Stated bound: 0.30 m (the experts' own cycle-to-cycle spread is ≈ 0.14 m on
+        // fresh ground; `exc train` measured 0.24 m over its 42 held-out cycles, fresh and
+        // in trenches, against 0.39 m for the mean training cycle).
+        assert!(rmse < 0.30, "{rmse}");
+    }
+}

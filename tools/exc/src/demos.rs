@@ -41,8 +41,9 @@ pub struct Args {
     /// Seed of the operators' draws, the ground and the sensors.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Most cycles at one spot before the machine moves to fresh ground.
-    #[arg(long, default_value_t = 2)]
+    /// Most cycles at one spot before the machine moves to fresh ground (drawn 1..=this
+    /// per spot): later cuts start in the trench the earlier ones left.
+    #[arg(long, default_value_t = 3)]
     max_passes: usize,
     /// Base scenario (soil, sensors) under `config/scenarios/`.
     #[arg(long, default_value = "flat-clay")]
