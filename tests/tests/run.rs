@@ -212,6 +212,11 @@ fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
         stderr.contains("the planner has no plan for cycle 1: features: fit residual"),
         "{stderr}"
     );
-    // The controller held: it never started a cycle.
+    // The controller held: it never started a cycle; the supervisor says why it waits
+    // (in its log, and in `/supervisor/status` `waiting_for`).
     assert!(stderr.contains("plan refused"), "{stderr}");
+    assert!(
+        stderr.contains("the machine waits: the planner has no plan"),
+        "{stderr}"
+    );
 }

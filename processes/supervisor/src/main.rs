@@ -19,7 +19,7 @@ use anyhow::Context;
 use clap::Parser;
 
 use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
-use exc_messages::{SupervisorAction, SupervisorState, channels};
+use exc_messages::{Name, SupervisorAction, SupervisorState, channels};
 use exc_supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, parse_mode};
 
 /// How often the critical processes' pids are checked.
@@ -77,6 +77,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let states = bus.subscriber(&channels::MACHINE_STATE)?;
     let estimates = bus.subscriber(&channels::FORCE_ESTIMATE)?;
     let requests = bus.subscriber(&channels::SUPERVISOR_REQUEST)?;
+    let plans = bus.subscriber(&channels::NOMINAL_PLAN)?;
     let mut leases = bus.publisher(&channels::ENABLE_LEASE)?;
     let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
 
@@ -86,6 +87,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let on_state = process.on_data(&states)?;
     let on_estimate = process.on_data(&estimates)?;
     let on_request = process.on_data(&requests)?;
+    let on_plan = process.on_data(&plans)?;
+    // The planner's reason while it has no plan (the machine holds): reported in the status.
+    let mut waiting_for = Name::EMPTY;
     let node_check = process.every(NODE_CHECK)?;
     // The pid each critical process last reported in its heartbeat.
     let mut pids: Vec<Option<u32>> = vec![None; critical.len()];
@@ -144,6 +148,27 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     }
                 }
             }
+            if wake.is(&on_plan) {
+                while let Some(p) = plans.receive()? {
+                    let why = if p.valid {
+                        Name::EMPTY
+                    } else {
+                        Name::new(&format!("no plan: {}", p.invalid_reason.as_str()))
+                    };
+                    if why != waiting_for {
+                        if p.valid {
+                            tracing::info!(cycle = p.cycle, "the planner has a plan");
+                        } else {
+                            tracing::warn!(
+                                cycle = p.cycle,
+                                reason = p.invalid_reason.as_str(),
+                                "the machine waits: the planner has no plan"
+                            );
+                        }
+                        waiting_for = why;
+                    }
+                }
+            }
             if wake.is(&node_check) {
                 // A critical process whose pid is gone has died, whatever its node left
                 // behind (node names are machine-wide; pids are not shared between sets).
@@ -157,7 +182,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
             }
             if wake.is_tick() {
-                let out = supervisor.tick(now);
+                let mut out = supervisor.tick(now);
+                out.status.waiting_for = waiting_for;
                 // Stamped on the lease's clock (machine time in lockstep).
                 leases.publish(out.lease, out.lease.header.stamp_ns)?;
                 ticks += 1;

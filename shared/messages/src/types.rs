@@ -482,6 +482,9 @@ pub struct SupervisorStatus {
     pub would_halt_count: u32,
     /// Largest estimated tip force seen since the last reset.
     pub max_force_n: f64,
+    /// Why the machine waits although nothing is wrong with it: the planner's reason
+    /// when its current plan is invalid (e.g. no valid terrain features); empty otherwise.
+    pub waiting_for: Name,
 }
 
 /// Where the controller is in a digging cycle.
