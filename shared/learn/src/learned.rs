@@ -275,17 +275,25 @@ mod tests {
     use super::*;
     use crate::dataset::{DmpDim, SampleFeatures};
     use crate::operator::{CycleIntent, DigPath, Ground};
+    use exc_policy::TrainSettings;
 
-    /// A cycle of the operator model on flat ground, normalised and encoded as the
-    /// dataset encodes it.
-    pub(crate) fn sample_of_flat_cut(dmp: &DmpConfig) -> Sample {
+    /// A cycle of the operator model on ground of `slope_deg` (from 4.5 m), normalised and
+    /// encoded as the dataset encodes it, with exact features.
+    pub(crate) fn sample_of_cut(
+        dmp: &DmpConfig,
+        intent: CycleIntent,
+        slope_deg: f64,
+        terrain: &str,
+    ) -> Sample {
+        let rise = slope_deg.to_radians().tan();
+        let z: Vec<f64> = (0..300)
+            .map(|k| -2.0 + (k as f64 * 0.05 - 4.5).max(0.0) * rise)
+            .collect();
         let intent = CycleIntent {
-            entry_x_m: 8.4,
-            depth_m: 0.45,
-            length_m: 3.3,
             dig_s: 6.5,
+            ..intent
         };
-        let path = DigPath::new(intent, Ground::new(0.0, 0.05, vec![-2.0; 300]));
+        let path = DigPath::new(intent, Ground::new(0.0, 0.05, z));
         let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
         let poses: Vec<[f64; 3]> = times
             .iter()
@@ -296,9 +304,10 @@ mod tests {
             .collect();
         let plan = exc_control::plan::imitate_plan(&times, &poses, dmp, 0.0, Header::default(), 0)
             .unwrap();
+        // The line through the slope face (the features of a scan from 4.5 m on).
         let surface = Surface {
-            line_slope: 0.0,
-            line_offset_m: -2.0,
+            line_slope: rise,
+            line_offset_m: -2.0 - 4.5 * rise,
             amplitude_m: 0.0,
             center_m: 7.0,
             sigma_m: 1.0,
@@ -306,15 +315,15 @@ mod tests {
         Sample {
             file: "test".into(),
             operator: "expert".into(),
-            terrain: "flat".into(),
+            terrain: terrain.into(),
             source: "test".into(),
             start_s: 0.0,
             cycle_s: 6.5,
             payload_t: None,
             features: SampleFeatures {
-                slope_rad: 0.0,
+                slope_rad: rise.atan(),
                 max_depth_m: 0.0,
-                line_offset_m: -2.0,
+                line_offset_m: surface.line_offset_m,
                 fit_rms_m: 0.0,
                 surface,
             },
@@ -329,6 +338,15 @@ mod tests {
         }
     }
 
+    fn flat_cut() -> CycleIntent {
+        CycleIntent {
+            entry_x_m: 8.4,
+            depth_m: 0.45,
+            length_m: 3.3,
+            dig_s: 6.5,
+        }
+    }
+
     fn dmp() -> DmpConfig {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/dmp.toml");
         DmpConfig::load(&path).unwrap()
@@ -337,7 +355,7 @@ mod tests {
     #[test]
     fn a_cycle_encoded_as_model_outputs_plans_the_path_it_came_from() {
         let dmp = dmp();
-        let sample = sample_of_flat_cut(&dmp);
+        let sample = sample_of_cut(&dmp, flat_cut(), 0.0, "flat");
         let params = parameters_of(&sample);
         assert!(
             params.start_height_m.abs() < 1e-9,
@@ -361,5 +379,61 @@ mod tests {
         );
         let plan = plan_of(&back, &higher, 0.0, &dmp, Header::default(), 3).unwrap();
         assert!(plan.valid && plan.cycle == 3 && (plan.dims[1].start - (-1.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn training_interpolates_a_held_out_slope_better_than_the_mean_cycle() {
+        use rand::SeedableRng;
+        let dmp = dmp();
+        let habits = crate::operator::OperatorClass::Expert.habits();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut samples = Vec::new();
+        for (slope, name) in [
+            (0.0, "flat"),
+            (10.0, "slope-10"),
+            (20.0, "slope-20"),
+            (30.0, "slope-30"),
+        ] {
+            for _ in 0..8 {
+                let intent = CycleIntent::draw(&habits, &mut rng);
+                samples.push(sample_of_cut(&dmp, intent, slope, name));
+            }
+        }
+        let plan = TrainPlan {
+            validation_terrains: vec!["slope-20".into()],
+            operators: vec!["expert".into()],
+            hidden: vec![32, 32],
+            seed: 1,
+            settings: TrainSettings {
+                epochs: 1500,
+                learning_rate: 3e-3,
+                weight_decay: 1e-4,
+                report_every: 1,
+                input_noise_sd: 0.5,
+                noise_seed: 2,
+            },
+        };
+        let mut losses = Vec::new();
+        let policy = train(&samples, &plan, &dmp, |_, loss| losses.push(loss)).unwrap();
+        let t = &policy.card.training;
+        println!(
+            "train {:.3} → {:.3}, validation {:.3}; held-out path RMSE {:.3} m, mean cycle {:.3} m",
+            losses[0],
+            t.train_loss,
+            t.validation_loss,
+            t.validation_path_rmse_m,
+            t.baseline_path_rmse_m
+        );
+        assert_eq!((t.train_samples, t.validation_samples), (24, 8));
+        assert!(t.train_loss < losses[0], "training lowers the loss");
+        // Stated bounds: well below the mean's loss (≈ 1), and the planned paths on the
+        // held-out slope within 0.25 m and a fifth better than the mean cycle's (the drawn
+        // entries, depths and lengths alone spread the cycles by ≈ 0.14 m).
+        assert!(t.validation_loss < 0.6, "{}", t.validation_loss);
+        assert!(t.validation_path_rmse_m < 0.25, "{t:?}");
+        assert!(
+            t.validation_path_rmse_m < 0.8 * t.baseline_path_rmse_m,
+            "{t:?}"
+        );
     }
 }
