@@ -54,6 +54,8 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         "flat,slope-10,slope-30",
         "--cycles",
         "5",
+        "--max-passes",
+        "1",
         "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -70,7 +72,9 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    // Fresh ground every cycle: every cycle segments (trench cuts can be skipped).
     assert_eq!(report["samples"], 15, "{report}");
+    assert_eq!(report["skipped"], 0, "{report}");
     let row = &report["operators"][0];
     assert_eq!(row["operator"], "expert");
     let payload = row["payload_t_mean"].as_f64().unwrap();

@@ -24,10 +24,20 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
 
     let lockstep = ["--config", config, "--clock", "lockstep"];
     let _supervisor = Proc::start(&binary("exc-supervisor"), &lockstep, &prefix);
-    let _planner = Proc::start(&binary("exc-planner"), &["--config", config], &prefix);
+    let _planner = Proc::start(
+        &binary("exc-planner"),
+        &["--config", config, "--taught"],
+        &prefix,
+    );
     let controller = Proc::start(
         &binary("exc-controller"),
-        &["--config", config, "--clock", "lockstep"],
+        &[
+            "--config",
+            config,
+            "--clock",
+            "lockstep",
+            "--taught-pattern",
+        ],
         &prefix,
     );
     let _driver = Proc::start(
@@ -335,6 +345,7 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
     let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
     let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
     let lockstep = ["--config", config, "--clock", "lockstep"];
+    let controller = [&lockstep[..], &["--taught-pattern"]].concat();
     let procs = [
         (
             "supervisor",
@@ -342,11 +353,15 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
         ),
         (
             "planner",
-            Proc::start(&binary("exc-planner"), &["--config", config], &prefix),
+            Proc::start(
+                &binary("exc-planner"),
+                &["--config", config, "--taught"],
+                &prefix,
+            ),
         ),
         (
             "controller",
-            Proc::start(&binary("exc-controller"), &lockstep, &prefix),
+            Proc::start(&binary("exc-controller"), &controller, &prefix),
         ),
         (
             "sensor-driver",
@@ -416,7 +431,9 @@ fn killing_the_planner_or_the_driver_halts_the_set() {
     assert!(detected < Duration::from_millis(500), "{detected:?}");
 }
 
-/// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`.
+/// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`, the
+/// planner serving the taught path (these tests are about faults, not about plans; the
+/// learned planner's set is `exc run`'s, tests/tests/run.rs).
 fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
     start_set_with(prefix, config, &[], &[])
 }
@@ -424,12 +441,13 @@ fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
 /// [`start_set`] with extra arguments for the planner and the simulator.
 fn start_set_with(prefix: &str, config: &str, planner: &[&str], sim: &[&str]) -> Vec<Proc> {
     let lockstep = ["--config", config, "--clock", "lockstep"];
-    let planner_args = [&["--config", config][..], planner].concat();
+    let planner_args = [&["--config", config, "--taught"][..], planner].concat();
+    let controller = [&lockstep[..], &["--taught-pattern"]].concat();
     let sim_args = [&lockstep[..], sim].concat();
     vec![
         Proc::start(&binary("exc-supervisor"), &lockstep, prefix),
         Proc::start(&binary("exc-planner"), &planner_args, prefix),
-        Proc::start(&binary("exc-controller"), &lockstep, prefix),
+        Proc::start(&binary("exc-controller"), &controller, prefix),
         Proc::start(&binary("exc-sensor-driver"), &lockstep, prefix),
         Proc::start(&binary("exc-sim"), &sim_args, prefix),
     ]
