@@ -219,7 +219,12 @@ fn plan(args: &Args) -> anyhow::Result<()> {
         let result = (|| -> anyhow::Result<()> {
             // Scans and features first: the ones taken before a `Done` are in by then.
             if wake.is(&on_cloud) {
+                // Drained either way; only taught plans use the footprint's height.
+                let taught_mode = learned.is_none();
                 while clouds.receive_with(|_, points| {
+                    if !taught_mode {
+                        return;
+                    }
                     let xz = points.iter().map(|p| (f64::from(p.x_m), f64::from(p.z_m)));
                     if let Some(z) = surface_z_m(xz, footprint.0, footprint.1) {
                         first_z.get_or_insert(z);

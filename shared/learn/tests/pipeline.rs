@@ -76,6 +76,35 @@ fn features() -> FeatureConfig {
     toml::from_str(&text).unwrap()
 }
 
+/// The shipped machine, controller, DMP and LiDAR-feature settings the dataset uses.
+struct Setup {
+    model: ExcavatorModel,
+    control: ControlConfig,
+    dmp: DmpConfig,
+    features: FeatureConfig,
+}
+
+impl Setup {
+    fn load() -> Self {
+        let params = exc_model::MachineParams::load(config_dir().join("excavator.toml")).unwrap();
+        Self {
+            model: ExcavatorModel::new(&params).unwrap(),
+            control: ControlConfig::load(&config_dir().join("control.toml")).unwrap(),
+            dmp: DmpConfig::load(&config_dir().join("dmp.toml")).unwrap(),
+            features: features(),
+        }
+    }
+
+    fn encoder(&self) -> Encoder<'_> {
+        Encoder {
+            model: &self.model,
+            control: &self.control,
+            dmp: &self.dmp,
+            features: &self.features,
+        }
+    }
+}
+
 #[test]
 fn segmentation_finds_every_demonstrated_cycle_within_20_ms() {
     // Fresh ground every cycle. (A second cut into a trench can start at its dug edge
@@ -83,9 +112,8 @@ fn segmentation_finds_every_demonstrated_cycle_within_20_ms() {
     // ≈ 20 ms late — measured 22 ms, see the notes of issue 6.)
     let demo = demo_log(15.0, 4, 1, |_| true);
     let series = read_series(&demo.bytes).unwrap();
-    let params = exc_model::MachineParams::load(config_dir().join("excavator.toml")).unwrap();
-    let model = ExcavatorModel::new(&params).unwrap();
-    let found = segment(&series, &model, &features());
+    let setup = Setup::load();
+    let found = segment(&series, &setup.model, &setup.features);
     assert_eq!(
         found.cycles.len(),
         demo.cycles.len(),
@@ -115,15 +143,7 @@ fn segmentation_finds_every_demonstrated_cycle_within_20_ms() {
     }
 
     // Encoded: the features see the slope, the path is normalised, the force is there.
-    let control = ControlConfig::load(&config_dir().join("control.toml")).unwrap();
-    let dmp = DmpConfig::load(&config_dir().join("dmp.toml")).unwrap();
-    let features = features();
-    let encoder = Encoder {
-        model: &model,
-        control: &control,
-        dmp: &dmp,
-        features: &features,
-    };
+    let encoder = setup.encoder();
     let mut skipped = Vec::new();
     let samples = encoder
         .samples("test", &series, &found, &mut skipped)
@@ -171,25 +191,16 @@ fn the_shipped_model_plans_held_out_expert_cycles_within_a_stated_path_error() {
     let policy = exc_policy::Policy::load(&config_dir().join("planner/model.toml")).unwrap();
     let demo = demo_log(20.0, 3, 1, |_| true);
     let series = read_series(&demo.bytes).unwrap();
-    let params = exc_model::MachineParams::load(config_dir().join("excavator.toml")).unwrap();
-    let model = ExcavatorModel::new(&params).unwrap();
-    let control = ControlConfig::load(&config_dir().join("control.toml")).unwrap();
-    let dmp = DmpConfig::load(&config_dir().join("dmp.toml")).unwrap();
-    let features = features();
-    let encoder = Encoder {
-        model: &model,
-        control: &control,
-        dmp: &dmp,
-        features: &features,
-    };
-    let found = segment(&series, &model, &features);
+    let setup = Setup::load();
+    let found = segment(&series, &setup.model, &setup.features);
+    let encoder = setup.encoder();
     let samples = encoder
         .samples("held-out", &series, &found, &mut Vec::new())
         .unwrap();
     assert_eq!(samples.len(), 3);
     for s in &samples {
         let planned = policy.predict(&exc_learn::learned::input_of(s)).unwrap();
-        let path = exc_learn::learned::path_of(&planned, &s.features.surface, &dmp).unwrap();
+        let path = exc_learn::learned::path_of(&planned, &s.features.surface, &setup.dmp).unwrap();
         let rmse = exc_learn::learned::path_rmse_m(&path, &s.path);
         println!(
             "held-out cycle at {:.1} s: planned tip path RMSE {rmse:.3} m",

@@ -11,6 +11,7 @@ use serde_json::json;
 
 use exc_control::ControlConfig;
 use exc_learn::LearnError;
+use exc_learn::dataset::mean_sd;
 use exc_learn::demo::{DemoCycle, DemoSettings, run_demos};
 use exc_learn::operator::OperatorClass;
 use exc_messages::{Sample, channels};
@@ -167,13 +168,6 @@ fn run_job(args: &Args, job: &Job) -> anyhow::Result<Done> {
         bytes,
         cycles,
     })
-}
-
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len().max(1) as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt())
 }
 
 /// Dig time (contact → weighing) and payload of the cycles that were weighed.
