@@ -194,3 +194,20 @@ pub fn python_read(file: &Path) -> Option<serde_json::Value> {
     );
     Some(serde_json::from_slice(&output.stdout).expect("the script prints JSON"))
 }
+
+/// The per-cycle metrics of DESIGN §9 every cycle's JSON carries (`exc sim`, `exc run`,
+/// `exc experiments`).
+pub const CYCLE_METRICS: [&str; 12] = [
+    "payload_t",
+    "fill_ratio",
+    "cycle_s",
+    "peak_force_n",
+    "overload_events",
+    "lift_events",
+    "drag_events",
+    "stall_events",
+    "halted",
+    "force_rmse_n",
+    "observer_rmse_n",
+    "max_depth_m",
+];

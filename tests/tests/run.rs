@@ -198,10 +198,16 @@ fn the_learned_planner_digs_a_slope_it_was_not_trained_on_without_overload() {
 
 #[test]
 fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
-    // The 30° face of slope-clay begins at 6 m, inside the scanned strip: a line and a
-    // Gaussian cannot fit the knee, the features are invalid, the planner plans nothing.
+    // LiDAR returns 1 m noisy: no line and Gaussian fits the strip within 10 cm, the
+    // features are invalid, the planner plans nothing.
     let output = std::process::Command::new(binary("exc"))
-        .args(["run", "--clock", "lockstep", "--scenario", "slope-clay"])
+        .args([
+            "run",
+            "--clock",
+            "lockstep",
+            "--set",
+            "sensors.lidar_noise_m=1.0",
+        ])
         .current_dir(workspace())
         .env(exc_messages::channels::PREFIX_ENV, unique_prefix("noplan"))
         .output()

@@ -213,26 +213,15 @@ fn exc_sim_prints_the_cycle_json_and_records_what_the_process_set_would() {
     .output(Duration::from_secs(120));
     assert!(status.success(), "{stdout}");
     let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
-    for key in [
+    let more = [
         "scenario",
         "mode",
         "seed",
-        "payload_t",
-        "fill_ratio",
-        "cycle_s",
-        "peak_force_n",
-        "overload_events",
-        "lift_events",
-        "drag_events",
-        "stall_events",
-        "halted",
         "halt_reason",
-        "force_rmse_n",
-        "observer_rmse_n",
-        "max_depth_m",
         "mass_balance_error",
         "wall_ms",
-    ] {
+    ];
+    for key in exc_system_tests::CYCLE_METRICS.iter().chain(&more) {
         assert!(json.get(key).is_some(), "missing {key}: {json}");
     }
     assert_eq!(json["scenario"], "flat-clay");

@@ -8,7 +8,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use clap::Parser;
 
 use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, Replay};
@@ -35,15 +34,7 @@ fn main() -> ExitCode {
 }
 
 fn load(args: &Args) -> anyhow::Result<FeatureConfig> {
-    let path = args.config.join("lidar-features.toml");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let config: FeatureConfig = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.to_string().trim_end()))?;
-    config
-        .validate()
-        .with_context(|| path.display().to_string())?;
-    Ok(config)
+    FeatureConfig::load(&args.config.join("lidar-features.toml")).map_err(anyhow::Error::msg)
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {

@@ -25,11 +25,10 @@ use clap::Parser;
 
 use exc_bus::{Bus, Flow, ProcessLoop, RealtimeClock, Replay, monotonic_ns};
 use exc_control::plan::{shifted_up, surface_z_m};
-use exc_dmp::DmpConfig;
 use exc_headless::CycleSetup;
-use exc_learn::learned::{input_of_features, plan_of, surface_of};
-use exc_messages::{CyclePhase, Header, Name, NominalPlan, TerrainFeatures, channels};
-use exc_policy::{Policy, Surface};
+use exc_learn::planner::{FeatureBias, LearnedPlanner};
+use exc_messages::{CyclePhase, Name, NominalPlan, channels};
+use exc_policy::Policy;
 
 /// How often the current plan is offered again.
 const REOFFER: Duration = Duration::from_millis(100);
@@ -60,77 +59,6 @@ struct Args {
 }
 
 /// The learned planner: the model, the DMP settings and what the LiDAR has shown.
-struct Learned {
-    policy: Policy,
-    dmp: DmpConfig,
-    max_lowering_m: f64,
-    /// The latest features, valid or not.
-    latest: Option<TerrainFeatures>,
-    /// The ground of the first valid features (for the lowering limit).
-    first: Option<Surface>,
-}
-
-fn invalid(cycle: u64, reason: &str, like: &NominalPlan) -> NominalPlan {
-    NominalPlan {
-        cycle,
-        valid: false,
-        invalid_reason: Name::new(reason),
-        ..*like
-    }
-}
-
-impl Learned {
-    fn features(&mut self, features: TerrainFeatures) {
-        if features.valid && self.first.is_none() {
-            self.first = Some(surface_of(&features));
-        }
-        self.latest = Some(features);
-    }
-
-    /// The plan of `cycle` from the latest features, or an invalid one saying why not.
-    fn plan(&self, cycle: u64, like: &NominalPlan) -> NominalPlan {
-        let features = match &self.latest {
-            None => return invalid(cycle, "no terrain features yet", like),
-            Some(f) if !f.valid => {
-                return invalid(
-                    cycle,
-                    &format!("features: {}", f.invalid_reason.as_str()),
-                    like,
-                );
-            }
-            Some(f) => f,
-        };
-        let params = match self.policy.predict(&input_of_features(features)) {
-            Ok(p) => p,
-            Err(e) => return invalid(cycle, &format!("model: {e}"), like),
-        };
-        let surface = surface_of(features);
-        if let Some(first) = &self.first {
-            let down = first.z_at(params.start_x_m) - surface.z_at(params.start_x_m);
-            if down > self.max_lowering_m {
-                return invalid(
-                    cycle,
-                    &format!("{down:.2} m down, limit {:.2} m", self.max_lowering_m),
-                    like,
-                );
-            }
-        }
-        let header = Header {
-            source: Name::new("planner"),
-            ..Default::default()
-        };
-        plan_of(
-            &params,
-            &surface,
-            features.slope_rad,
-            &self.dmp,
-            header,
-            cycle,
-        )
-        .unwrap_or_else(|e| invalid(cycle, &format!("plan: {e}"), like))
-    }
-}
-
 fn main() -> ExitCode {
     let args = Args::parse();
     exc_bus::logging::run_main(|| plan(&args))
@@ -186,13 +114,16 @@ fn plan(args: &Args) -> anyhow::Result<()> {
             .check_dmp(setup.dmp.tau_s, setup.dmp.basis, setup.dmp.gains.alpha_s)
             .with_context(|| format!("{} does not fit config/dmp.toml", args.model.display()))?;
         tracing::info!(model = %args.model.display(), trained_on = %policy.card.trained_on, "learned planner");
-        Some(Learned {
+        let bias = &setup.sim.scenario.planner.features_bias;
+        Some(LearnedPlanner::new(
             policy,
-            dmp: setup.dmp,
-            max_lowering_m: args.max_lowering_m,
-            latest: None,
-            first: None,
-        })
+            setup.dmp,
+            FeatureBias {
+                ground_m: bias.max_depth_m,
+                slope_rad: bias.slope_deg.to_radians(),
+            },
+            args.max_lowering_m,
+        ))
     };
     let footprint = (taught.dims[0].start, taught.dims[0].goal);
     let bus = Bus::open("planner")?;
@@ -235,7 +166,7 @@ fn plan(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_features) {
                 while let Some(f) = features.receive()? {
                     if let Some(l) = learned.as_mut() {
-                        l.features(f);
+                        l.observe(&f);
                     }
                 }
                 // A plan that could not be made is made as soon as it can.

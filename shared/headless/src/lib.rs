@@ -9,6 +9,11 @@
 //! the ground after digging, overloads, depth, and the observer's error against the whole
 //! external load on the bucket.
 //!
+//! The nominal plan is the scenario's taught path ([`CycleSetup::load`], `exc sim`) or the
+//! learned planner's, made from the terrain features of the simulator's first LiDAR scan
+//! ([`CycleSetup::load_learned`], `exc experiments`): the controller first moves the
+//! bucket from the start posture to the plan's start, as in `exc run`.
+//!
 //! What it is not: no bus, no clocks, no processes (that is `exc run`).
 
 use std::path::{Path, PathBuf};
@@ -16,7 +21,10 @@ use std::path::{Path, PathBuf};
 use exc_can::{StateDecoder, StateDecoderConfig};
 use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, plan};
 use exc_dmp::DmpConfig;
-use exc_messages::{CanFrameBatch, Header, MachineState, Name, NominalPlan, SupervisorStatus};
+use exc_learn::planner::{FeatureBias, LearnedPlanner};
+use exc_messages::{
+    CanFrameBatch, Header, MachineState, Name, NominalPlan, SupervisorStatus, TerrainFeatures,
+};
 use exc_modulator::ForcePattern;
 use exc_plant::open_loop::{
     CycleMeter, CycleReport, Replay, STEP_S, actuator_frame, command_frame,
@@ -24,6 +32,7 @@ use exc_plant::open_loop::{
 use exc_plant::simulator::{SimConfig, SimOutput, Simulator};
 use exc_plant::trajectory::Trajectory;
 use exc_supervisor::{ForceOverload, Verdict, parse_mode, reason_name};
+use exc_terrain::FeatureConfig;
 
 /// How the cycle is driven.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,6 +66,9 @@ pub enum HeadlessError {
     /// The plant failed (a divergence).
     #[error("plant: {0}")]
     Plant(#[from] exc_plant::PlantError),
+    /// The learned planner made no plan (the reason is the planner's).
+    #[error("no plan: {0}")]
+    NoPlan(String),
 }
 
 fn config_error(e: impl std::fmt::Display) -> HeadlessError {
@@ -81,6 +93,17 @@ pub struct CycleSetup {
     pub trajectory: Trajectory,
     /// Where the pattern was read from.
     pub pattern_path: PathBuf,
+    /// The learned planner, when the plan is its and not the taught path's.
+    pub learned: Option<LearnedSource>,
+}
+
+/// The learned planner of a cycle and the feature extraction it is fed by.
+#[derive(Debug, Clone)]
+pub struct LearnedSource {
+    /// The planner, with the scenario's feature bias.
+    pub planner: LearnedPlanner,
+    /// `config/lidar-features.toml`.
+    pub features: FeatureConfig,
 }
 
 impl CycleSetup {
@@ -116,7 +139,38 @@ impl CycleSetup {
             pattern,
             trajectory,
             pattern_path,
+            learned: None,
         })
+    }
+
+    /// As [`CycleSetup::load`], but the plan is the learned planner's (`model`: a card
+    /// written by `exc train`) and the controller follows the experts' pattern
+    /// (`modulation.pattern`), as the process set does.
+    pub fn load_learned(
+        config_dir: &Path,
+        scenario: &str,
+        sets: &[String],
+        model: &Path,
+    ) -> Result<Self, HeadlessError> {
+        let mut setup = Self::load(config_dir, scenario, sets)?;
+        setup.pattern_path = config_dir.join(&setup.control.modulation.pattern);
+        setup.pattern = ForcePattern::load(&setup.pattern_path).map_err(config_error)?;
+        let policy = exc_policy::Policy::load(model).map_err(config_error)?;
+        policy
+            .check_dmp(setup.dmp.tau_s, setup.dmp.basis, setup.dmp.gains.alpha_s)
+            .map_err(|e| HeadlessError::Config(format!("{}: {e}", model.display())))?;
+        let features = FeatureConfig::load(&config_dir.join("lidar-features.toml"))
+            .map_err(HeadlessError::Config)?;
+        let bias = &setup.sim.scenario.planner.features_bias;
+        let bias = FeatureBias {
+            ground_m: bias.max_depth_m,
+            slope_rad: bias.slope_deg.to_radians(),
+        };
+        setup.learned = Some(LearnedSource {
+            planner: LearnedPlanner::new(policy, setup.dmp, bias, f64::INFINITY),
+            features,
+        });
+        Ok(setup)
     }
 
     /// The nominal plan for now: the scenario's taught path imitated as DMPs, told the
@@ -182,6 +236,9 @@ pub struct CycleResult {
     pub joint_limited_steps: u64,
     /// Times the estimate crossed the force limit.
     pub would_halt_count: u32,
+    /// The terrain features the learned planner planned from (as it was told them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub features: Option<TerrainFeatures>,
 }
 
 /// Runs one cycle of `mode` (with LiDAR scans in the step views when `with_lidar`);
@@ -217,9 +274,6 @@ pub fn run_cycle(
         control_mode,
     )
     .map_err(config_error)?;
-    controller
-        .set_plan(&setup.nominal_plan()?)
-        .map_err(config_error)?;
     let supervisor_mode = parse_mode(&scenario.supervisor.mode)
         .map_err(|e| HeadlessError::Config(format!("supervisor.mode: {e}")))?;
     let mut supervisor = ForceOverload::new(supervisor_mode, scenario.supervisor.force_limit_n)
@@ -231,12 +285,25 @@ pub fn run_cycle(
     let rated_load_kg = setup.sim.machine.bucket.rated_load_kg;
 
     let mut sim = Simulator::new(setup.sim.clone())?;
+    let (plan, features) = match &setup.learned {
+        None => (setup.nominal_plan()?, None),
+        Some(learned) => {
+            let (plan, features) = learned_plan(&sim, learned)?;
+            (plan, Some(features))
+        }
+    };
+    controller.set_plan(&plan).map_err(config_error)?;
     sim.set_lidar(with_lidar);
     let mut meter = CycleMeter::new(&sim);
 
+    // A learned plan starts elsewhere: the move there comes first.
+    let positioning_s = match &setup.learned {
+        None => 0.0,
+        Some(_) => setup.control.transfer.return_s + 1.0,
+    };
     let max_steps = match mode {
         Mode::OpenLoop => replay.steps(),
-        _ => ((setup.dmp.tau_s + OVERTIME_S) / STEP_S).round() as usize,
+        _ => ((positioning_s + setup.dmp.tau_s + OVERTIME_S) / STEP_S).round() as usize,
     };
     let mut result_force_sq = (0.0, 0usize);
     let mut observer_sq = (0.0, 0usize);
@@ -325,5 +392,26 @@ pub fn run_cycle(
         hold_steps: stats.holds,
         joint_limited_steps: stats.joint_limited,
         would_halt_count: supervisor.status().would_halt_count,
+        features,
     })
+}
+
+/// The learned planner's plan from the simulator's current LiDAR scan.
+fn learned_plan(
+    sim: &Simulator,
+    learned: &LearnedSource,
+) -> Result<(NominalPlan, TerrainFeatures), HeadlessError> {
+    let Some((header, points)) = &sim.output().cloud else {
+        return Err(HeadlessError::NoPlan("no LiDAR scan at the start".into()));
+    };
+    let features = exc_terrain::extract(points, header.header.seq, &learned.features);
+    let mut planner = learned.planner.clone();
+    planner.observe(&features);
+    let plan = planner.plan(0, &NominalPlan::default());
+    if !plan.valid {
+        return Err(HeadlessError::NoPlan(
+            plan.invalid_reason.as_str().to_string(),
+        ));
+    }
+    Ok((plan, planner.latest().copied().unwrap_or(features)))
 }

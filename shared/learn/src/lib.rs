@@ -10,6 +10,7 @@ pub mod dataset;
 pub mod demo;
 pub mod learned;
 pub mod operator;
+pub mod planner;
 
 /// Why a demonstration or a dataset could not be made.
 #[derive(Debug, thiserror::Error)]

@@ -60,6 +60,18 @@ pub struct ConfigError {
 }
 
 impl FeatureConfig {
+    /// Reads and checks `config/lidar-features.toml` (or another file); the error names
+    /// the file and the key.
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let origin = path.display();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read {origin}: {e}"))?;
+        let config: Self =
+            toml::from_str(&text).map_err(|e| format!("{origin}: {}", e.to_string().trim_end()))?;
+        config.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(config)
+    }
+
     /// Checks every value; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key, value: f64, detail| {
@@ -328,16 +340,46 @@ pub fn fit(profile: &[(f64, f64)], config: &FeatureConfig) -> Result<Fit, Invali
     Ok(result)
 }
 
+/// When the whole strip does not fit, its near end is dropped in steps of this much and
+/// the fit tried again, while `min_cells` remain: a slope whose foot lies inside the strip
+/// (a knee the line and Gaussian cannot describe) is then fitted where the bucket enters,
+/// from the far end. Estimate: 10 profile cells, a tenth of a typical cut.
+pub const NEAR_TRIM_STEP_M: f64 = 0.5;
+
 /// The features of one cloud (`scan_seq` its sequence number), valid or saying why not.
 pub fn extract(points: &[LidarPoint], scan_seq: u64, config: &FeatureConfig) -> TerrainFeatures {
     let (profile, used) = profile(points, config);
+    let whole = extract_profile(&profile, used, scan_seq, config);
+    if whole.valid {
+        return whole;
+    }
+    let mut from_m = config.x_min_m;
+    loop {
+        from_m += NEAR_TRIM_STEP_M;
+        let start = profile.partition_point(|p| p.0 < from_m);
+        if profile.len() - start < config.min_cells {
+            return whole;
+        }
+        let trimmed = extract_profile(&profile[start..], used, scan_seq, config);
+        if trimmed.valid {
+            return trimmed;
+        }
+    }
+}
+
+fn extract_profile(
+    profile: &[(f64, f64)],
+    used: u32,
+    scan_seq: u64,
+    config: &FeatureConfig,
+) -> TerrainFeatures {
     let mut features = TerrainFeatures {
         header: Header::default(),
         scan_seq,
         points_used: used,
         ..Default::default()
     };
-    let result = match fit(&profile, config) {
+    let result = match fit(profile, config) {
         Ok(result) => result,
         Err(why) => {
             features.invalid_reason = Name::new(&why.to_string());
@@ -356,7 +398,7 @@ pub fn extract(points: &[LidarPoint], scan_seq: u64, config: &FeatureConfig) -> 
     let result = if dip {
         result
     } else {
-        let (a, b, rms_m) = fit_line(&profile);
+        let (a, b, rms_m) = fit_line(profile);
         if !(rms_m.is_finite() && rms_m <= config.max_rms_m) {
             features.invalid_reason = Name::new(
                 &Invalid::Residual {

@@ -64,6 +64,20 @@ fn a_slope_is_recovered_within_a_degree() {
 }
 
 #[test]
+fn a_slope_whose_foot_is_inside_the_strip_is_fitted_beyond_the_foot() {
+    // Flat to 6 m, then 30° (slope-clay): the whole strip is a knee no line fits.
+    let terrain = Terrain::sloped(&grid(), -2.0, 6.0, 30f64.to_radians(), None).unwrap();
+    let f = extract(&scanned(&terrain, 5), 5, &config());
+    assert!(f.valid, "{}", f.invalid_reason.as_str());
+    let error = f.slope_rad.to_degrees() - 30.0;
+    assert!(error.abs() < 1.0, "fitted {:.2}°", f.slope_rad.to_degrees());
+    // The line is the face's own: at 8 m it is the ground.
+    let z8 = f.line_slope * 8.0 + f.line_offset_m;
+    let truth = -2.0 + 2.0 * 30f64.to_radians().tan();
+    assert!((z8 - truth).abs() < 0.03, "{z8} vs {truth}");
+}
+
+#[test]
 fn a_trench_is_found_with_its_depth_within_two_centimetres() {
     for (depth, centre, sigma) in [(0.4, 7.0, 0.6), (0.8, 6.0, 0.9), (0.25, 8.0, 0.5)] {
         let points: Vec<Point2<f64>> = (0..=1100)

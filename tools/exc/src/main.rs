@@ -7,6 +7,7 @@
 mod bench;
 mod dataset;
 mod demos;
+mod experiments;
 mod launch;
 mod parallel;
 mod recover;
@@ -52,6 +53,8 @@ enum Command {
     Dataset(dataset::Args),
     /// Train the planner's MLP on a dataset (behaviour cloning).
     Train(train::Args),
+    /// Every scenario nominal and modulated with the learned planner, K seeds: the table.
+    Experiments(experiments::Args),
     /// Rewrite a truncated MCAP log (a killed recorder, a full disk) into a valid one.
     Recover(recover::Args),
     /// Measure latency and throughput (DESIGN §12).
@@ -88,6 +91,7 @@ fn main() -> ExitCode {
         Command::Demos(args) => demos::main(args),
         Command::Dataset(args) => dataset::main(args),
         Command::Train(args) => train::main(args),
+        Command::Experiments(args) => experiments::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchPeer(args) => bench::peer(args),
     };

@@ -35,6 +35,30 @@ impl From<Mode> for CycleMode {
     }
 }
 
+/// Where a headless cycle's nominal plan comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlanSource {
+    /// The scenario's taught path (`config/trajectories/`).
+    Taught,
+    /// The learned planner (`config/planner/`).
+    Learned,
+}
+
+/// The setup of a cycle with the plan of `source`.
+pub fn load_setup(
+    config: &std::path::Path,
+    scenario: &str,
+    sets: &[String],
+    source: PlanSource,
+    model: &std::path::Path,
+) -> anyhow::Result<CycleSetup> {
+    match source {
+        PlanSource::Taught => CycleSetup::load(config, scenario, sets),
+        PlanSource::Learned => CycleSetup::load_learned(config, scenario, sets, model),
+    }
+    .map_err(input)
+}
+
 /// One digging cycle headless, in one process.
 #[derive(clap::Args)]
 pub struct Args {
@@ -60,6 +84,14 @@ pub struct Args {
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// Where the nominal plan comes from: the scenario's taught path, followed with the
+    /// taught cycle's pattern (`taught`), or the learned planner on the terrain features
+    /// of the first LiDAR scan, followed with the experts' pattern (`learned`).
+    #[arg(long, value_enum, default_value_t = PlanSource::Taught)]
+    planner: PlanSource,
+    /// The learned planner's model card (with `--planner learned`).
+    #[arg(long, default_value = "config/planner/model.toml")]
+    model: PathBuf,
     /// The configuration directory.
     #[arg(long, default_value = "config")]
     config: PathBuf,
@@ -88,7 +120,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(seed) = args.seed {
         sets.push(format!("seed={seed}"));
     }
-    let setup = CycleSetup::load(config, &args.scenario, &sets).map_err(input)?;
+    let setup = load_setup(config, &args.scenario, &sets, args.planner, &args.model)?;
     let scenario = setup.sim.scenario.clone();
     let mode: CycleMode = args.mode.into();
 
@@ -100,6 +132,14 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 ("mode", mode.name()),
                 ("clock", "headless"),
                 ("pattern", &setup.pattern_path.display().to_string()),
+                (
+                    "planner",
+                    if setup.learned.is_some() {
+                        "learned"
+                    } else {
+                        "taught"
+                    },
+                ),
             ],
         )?),
         None => None,
@@ -126,7 +166,11 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             log_error = Some(e);
         }
     })
-    .map_err(input)?;
+    .map_err(|e| match e {
+        // No plan is an outcome of the run, not of the flags.
+        exc_headless::HeadlessError::NoPlan(_) => anyhow::Error::new(e),
+        e => input(e),
+    })?;
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     if let Some(error) = log_error {
         return Err(anyhow::Error::new(error).context("recording the cycle"));
@@ -260,6 +304,12 @@ fn print_report(
         "hold_steps": result.hold_steps,
         "joint_limited_steps": result.joint_limited_steps,
         "wall_ms": wall_ms,
+        "planner": if result.features.is_some() { "learned" } else { "taught" },
+        "features": result.features.map(|f| json!({
+            "slope_rad": f.slope_rad,
+            "max_depth_m": f.max_depth_m,
+            "fit_rms_m": f.fit_rms_m,
+        })),
     });
     if args.json {
         println!("{value}");
