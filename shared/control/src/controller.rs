@@ -344,7 +344,13 @@ impl Controller {
             .kinematics
             .forward(&Vector3::from(state.joint_angle_rad));
         let lag_m = (measured.x_m - plan.states[0].y).hypot(measured.z_m - plan.states[1].y);
-        let dt = self.step_s / (1.0 + self.phase_stop_per_m2 * lag_m * lag_m);
+        let slowdown = 1.0 + self.phase_stop_per_m2 * lag_m * lag_m;
+        let dt = self.step_s / slowdown;
+        // The plan waits, the modulation does not: the coupling acts in real time (its
+        // velocity term scaled by the slowdown), or a bucket stuck under a force above
+        // the pattern would freeze the very path bend that frees it — measured: stalled
+        // on the buried pipe for 10 s at fb = 1 before this.
+        let c = [c[0] * slowdown, c[1] * slowdown];
         let couplings = [
             Coupling::new(c[0], (c[0] - plan.coupling[0]) / dt),
             Coupling::new(c[1], (c[1] - plan.coupling[1]) / dt),
