@@ -34,6 +34,8 @@ enum Mode {
     Nominal,
     /// Bend the plan by the expert force pattern.
     Modulated,
+    /// Bend it with the pattern's medium scale estimated online in each cut.
+    ModulatedAdaptive,
 }
 
 #[derive(Parser)]
@@ -81,6 +83,7 @@ fn build(args: &Args) -> anyhow::Result<Controller> {
     let mode = match args.mode {
         Mode::Nominal => ControlMode::Nominal,
         Mode::Modulated => ControlMode::Modulated,
+        Mode::ModulatedAdaptive => ControlMode::ModulatedAdaptive,
     };
     Ok(Controller::new(
         &model, &control, dmp, pattern, scale, mode,

@@ -51,6 +51,21 @@ pub struct ModulationConfig {
     pub contact_force_n: f64,
     /// The pattern's scale per soil preset (the thesis's hand-set medium factor).
     pub pattern_scale: BTreeMap<String, f64>,
+    /// The online estimate of that scale (`modulated-adaptive`).
+    pub adaptive: AdaptiveScale,
+}
+
+/// The medium's force scale estimated online (`modulated-adaptive`): over the first
+/// `window_s` of the pattern's time after contact the controller modulates against the
+/// unscaled pattern (the pattern's own medium) and integrates estimate and pattern; from
+/// then on it follows the pattern × ∫estimate / ∫pattern, clamped to `scale_range`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveScale {
+    /// Pattern time (s) after contact over which the scale is estimated.
+    pub window_s: f64,
+    /// Smallest and largest scale the estimate may take.
+    pub scale_range: [f64; 2],
 }
 
 /// What a machine-state sample must satisfy to be used.
@@ -123,6 +138,19 @@ impl ControlConfig {
             }
         };
         positive("modulation.f_margin_n", m.f_margin_n)?;
+        let a = &m.adaptive;
+        if !(a.window_s.is_finite() && a.window_s > 0.0 && a.window_s <= 6.0) {
+            return Err(format!(
+                "`modulation.adaptive.window_s` = {} must be in (0, 6] s",
+                a.window_s
+            ));
+        }
+        let [lo, hi] = a.scale_range;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi && hi <= 10.0) {
+            return Err(format!(
+                "`modulation.adaptive.scale_range` = [{lo}, {hi}] must satisfy 0 < low ≤ high ≤ 10"
+            ));
+        }
         positive("modulation.contact_force_n", m.contact_force_n)?;
         for (preset, scale) in &m.pattern_scale {
             if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
@@ -183,6 +211,12 @@ mod tests {
                 "contact_force_n",
             ),
             ("clay = 1.0", "clay = 0.0", "pattern_scale.clay"),
+            ("window_s = 2.0", "window_s = 0.0", "adaptive.window_s"),
+            (
+                "scale_range = [0.3, 1.5]",
+                "scale_range = [1.5, 0.3]",
+                "adaptive.scale_range",
+            ),
             (
                 "bandwidth_hz = [20.0, 20.0, 20.0]",
                 "bandwidth_hz = [20.0, 400.0, 20.0]",

@@ -22,6 +22,9 @@ pub enum ControlMode {
     Nominal,
     /// The DMP bent by the force-pattern coupling (eq. 2.6, 3.1–3.2).
     Modulated,
+    /// As `Modulated`, with the pattern's medium scale estimated during the first part of
+    /// each cut (`modulation.adaptive`) instead of the preset's.
+    ModulatedAdaptive,
 }
 
 /// Everything one step produced.
@@ -57,6 +60,10 @@ struct ActivePlan {
     elapsed_s: f64,
     contact_at_s: Option<f64>,
     coupling: [f64; 2],
+    /// Sums of the estimate and of the unscaled pattern over the adaptive window (N).
+    scale_sums: (f64, f64),
+    /// The scale estimated at the window's end (`ModulatedAdaptive`).
+    adapted_scale: Option<f64>,
     trajectory_slope_rad: f64,
     terrain_slope_rad: f64,
     /// The bucket has been brought to the plan's start.
@@ -81,6 +88,7 @@ pub struct Controller {
     observer: MomentumObserver,
     observer_restart: bool,
     modulator: Modulator,
+    adaptive: crate::config::AdaptiveScale,
     contact_force_n: f64,
     phase_stop_per_m2: f64,
     dmp: DmpConfig,
@@ -117,6 +125,11 @@ impl Controller {
                 origin: "control.toml".into(),
                 reason: format!("observer: {e}"),
             })?;
+        // The adaptive mode starts every cut from the pattern's own medium (scale 1).
+        let pattern_scale = match mode {
+            ControlMode::ModulatedAdaptive => 1.0,
+            _ => pattern_scale,
+        };
         let modulator = Modulator::new(pattern, pattern_scale, config.modulation.f_margin_n)
             .map_err(|e| ControlError::Config {
                 origin: "control.toml".into(),
@@ -151,6 +164,7 @@ impl Controller {
             observer,
             observer_restart: false,
             modulator,
+            adaptive: config.modulation.adaptive,
             contact_force_n: config.modulation.contact_force_n,
             phase_stop_per_m2: config.tracking.phase_stop_per_m2,
             dmp,
@@ -179,6 +193,11 @@ impl Controller {
         }
         match tip_dmp_of(plan, &self.dmp) {
             Ok(dmp) => {
+                if self.mode == ControlMode::ModulatedAdaptive {
+                    self.modulator
+                        .set_scale(1.0)
+                        .map_err(|e| ControlError::Plan(e.to_string()))?;
+                }
                 self.plan = Some(ActivePlan {
                     cycle: plan.cycle,
                     states: dmp.start_state(),
@@ -186,6 +205,8 @@ impl Controller {
                     elapsed_s: 0.0,
                     contact_at_s: None,
                     coupling: [0.0; 2],
+                    scale_sums: (0.0, 0.0),
+                    adapted_scale: None,
                     trajectory_slope_rad: plan.trajectory_slope_rad,
                     terrain_slope_rad: plan.terrain_slope_rad,
                     positioned: false,
@@ -243,6 +264,12 @@ impl Controller {
         self.mode
     }
 
+    /// The medium scale estimated for the current cut (`ModulatedAdaptive`, once its
+    /// window has passed).
+    pub fn adapted_scale(&self) -> Option<f64> {
+        self.plan.as_ref().and_then(|p| p.adapted_scale)
+    }
+
     /// The modulator (pattern and scale in use).
     pub fn modulator(&self) -> &Modulator {
         &self.modulator
@@ -298,6 +325,7 @@ impl Controller {
             force_norm_n: observed.force_norm_n,
             near_singular: observed.near_singular,
             pattern_force_n: 0.0,
+            pattern_sd_n: 0.0,
             feedback_ratio: 0.0,
         };
         if let Some(out) = self.transfer_step(state, header, estimate) {
@@ -330,10 +358,29 @@ impl Controller {
                 ),
             ),
         };
+        // The adaptive scale: estimated over the window, then fixed for the rest of the cut.
+        if self.mode == ControlMode::ModulatedAdaptive
+            && plan.adapted_scale.is_none()
+            && let Some(t) = pattern_time_s
+        {
+            if t <= self.adaptive.window_s {
+                plan.scale_sums.0 += observed.force_norm_n;
+                plan.scale_sums.1 += self.modulator.pattern().at(t).0;
+            } else {
+                let [lo, hi] = self.adaptive.scale_range;
+                let (force, pattern) = plan.scale_sums;
+                let scale = if pattern > 0.0 { force / pattern } else { 1.0 };
+                let scale = scale.clamp(lo, hi);
+                plan.adapted_scale = Some(scale);
+                // In range by the clamp and the config's check of the range.
+                let _ = self.modulator.set_scale(scale);
+            }
+        }
         estimate.pattern_force_n = modulation.pattern_n;
+        estimate.pattern_sd_n = modulation.pattern_sd_n;
         estimate.feedback_ratio = modulation.feedback_ratio;
         let c = match self.mode {
-            ControlMode::Modulated => modulation.coupling,
+            ControlMode::Modulated | ControlMode::ModulatedAdaptive => modulation.coupling,
             ControlMode::Nominal => [0.0; 2],
         };
         // Phase stopping (Ijspeert et al. 2013, §2.3): the plan's clock slows while the

@@ -44,6 +44,8 @@ pub enum Mode {
     Nominal,
     /// The controller bends the plan by the force pattern.
     Modulated,
+    /// As `Modulated`, the pattern's medium scale estimated online during the cut.
+    ModulatedAdaptive,
 }
 
 impl Mode {
@@ -53,6 +55,7 @@ impl Mode {
             Mode::OpenLoop => "open-loop",
             Mode::Nominal => "nominal",
             Mode::Modulated => "modulated",
+            Mode::ModulatedAdaptive => "modulated-adaptive",
         }
     }
 }
@@ -236,6 +239,9 @@ pub struct CycleResult {
     pub joint_limited_steps: u64,
     /// Times the estimate crossed the force limit.
     pub would_halt_count: u32,
+    /// The pattern's medium scale the cut ended with (the preset's, or the online
+    /// estimate in `modulated-adaptive`).
+    pub pattern_scale: f64,
     /// The terrain features the learned planner planned from (as it was told them).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub features: Option<TerrainFeatures>,
@@ -253,6 +259,7 @@ pub fn run_cycle(
     let model = exc_model::ExcavatorModel::new(&setup.sim.machine).map_err(config_error)?;
     let control_mode = match mode {
         Mode::Modulated => ControlMode::Modulated,
+        Mode::ModulatedAdaptive => ControlMode::ModulatedAdaptive,
         Mode::Nominal | Mode::OpenLoop => ControlMode::Nominal,
     };
     let scale = setup
@@ -379,6 +386,9 @@ pub fn run_cycle(
         }
     }
     let report = meter.finish(&sim, rated_load_kg);
+    let pattern_scale = controller
+        .adapted_scale()
+        .unwrap_or(controller.modulator().scale());
     let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
     let stats = controller.stats();
     Ok(CycleResult {
@@ -392,6 +402,7 @@ pub fn run_cycle(
         hold_steps: stats.holds,
         joint_limited_steps: stats.joint_limited,
         would_halt_count: supervisor.status().would_halt_count,
+        pattern_scale,
         features,
     })
 }

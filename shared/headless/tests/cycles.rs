@@ -116,6 +116,26 @@ fn buried_pipe_modulation_removes_most_overloads() {
 }
 
 #[test]
+fn the_adaptive_scale_finds_the_medium_without_its_preset() {
+    // The presets of control.toml were measured over the whole dig of this taught cycle;
+    // the adaptive mode sees only the first part of each cut and no preset.
+    let mut found = Vec::new();
+    for (soil, preset) in [("clay", 1.0), ("gravel", 0.925), ("sand", 0.48)] {
+        let sets = [format!("soil.preset={soil}")];
+        let setup = CycleSetup::load(&config_dir(), "flat-clay", &sets).unwrap();
+        let r = run_cycle(&setup, Mode::ModulatedAdaptive, false, |_| {}).unwrap();
+        println!(
+            "{soil}: estimated scale {:.3} (preset {preset}), payload {:.2} t, overloads {}",
+            r.pattern_scale, r.report.payload_t, r.report.overload_events
+        );
+        assert!((r.pattern_scale - preset).abs() < 0.15, "{soil}");
+        assert_eq!(r.report.overload_events, 0, "{soil}");
+        found.push(r.pattern_scale);
+    }
+    assert!(found[0] > found[1] && found[1] > found[2], "{found:?}");
+}
+
+#[test]
 fn a_bad_configuration_is_refused_at_start_naming_the_key() {
     let e = CycleSetup::load(&config_dir(), "flat-clay", &["supervisor.mode=off".into()])
         .unwrap_err()

@@ -393,6 +393,8 @@ pub struct ForceEstimate {
     pub near_singular: bool,
     /// Expert force pattern at this phase of the cycle, scaled for the medium.
     pub pattern_force_n: f64,
+    /// The pattern's spread (the experts' standard deviation) at this phase, scaled alike.
+    pub pattern_sd_n: f64,
     /// Feedback ratio fb of eq. 3.1, in [-1, 1].
     pub feedback_ratio: f64,
 }

@@ -176,6 +176,8 @@ impl ForcePattern {
 pub struct ModulatorOutput {
     /// The scaled pattern at this time.
     pub pattern_n: f64,
+    /// The scaled pattern's spread (standard deviation) at this time.
+    pub pattern_sd_n: f64,
     /// f_e: measured minus scaled pattern.
     pub error_n: f64,
     /// fb of eq. 3.1, in [−1, 1].
@@ -245,11 +247,13 @@ impl Modulator {
         trajectory_slope_rad: f64,
         terrain_slope_rad: f64,
     ) -> ModulatorOutput {
-        let (mean, _) = self.pattern.at(t_s);
+        let (mean, sd) = self.pattern.at(t_s);
         let pattern_n = mean * self.scale;
+        let pattern_sd_n = sd * self.scale;
         if !force_n.is_finite() {
             return ModulatorOutput {
                 pattern_n,
+                pattern_sd_n,
                 ..Default::default()
             };
         }
@@ -258,6 +262,7 @@ impl Modulator {
         let angle = trajectory_slope_rad - terrain_slope_rad;
         ModulatorOutput {
             pattern_n,
+            pattern_sd_n,
             error_n,
             feedback_ratio: fb,
             coupling: [-fb * angle.sin(), fb * angle.cos()],

@@ -1,5 +1,5 @@
-//! `exc experiments`: every scenario of `config/scenarios/` in nominal and modulated mode
-//! with the learned planner, K seeds each, headless (DESIGN §9, thesis Tables 4.1–4.4 in
+//! `exc experiments`: every scenario of `config/scenarios/` in nominal, modulated and
+//! modulated-adaptive mode with the learned planner, K seeds each, headless (DESIGN §9, thesis Tables 4.1–4.4 in
 //! kind): a table of payload, fill ratio, peak force, overloads and halts beside the
 //! thesis's payloads, and the acceptance lines of DESIGN §9 with the figures that decide
 //! them. The supervisor runs in `monitor` mode, as in the thesis's comparisons.
@@ -14,7 +14,7 @@ use exc_headless::{CycleResult, HeadlessError, Mode, run_cycle};
 use crate::InputError;
 use crate::sim::{PlanSource, load_setup};
 
-/// Every scenario in nominal and modulated mode, K seeds each.
+/// Every scenario in nominal, modulated and modulated-adaptive mode, K seeds each.
 #[derive(clap::Args)]
 pub struct Args {
     /// Seeds per scenario and mode (sensor noise and terrain roughness).
@@ -61,7 +61,7 @@ const THESIS_PAYLOAD_T: [(&str, f64, f64); 6] = [
 /// The four basic terrains of the fill-ratio acceptance line.
 const BASIC: [&str; 4] = ["flat-clay", "flat-gravel", "slope-clay", "slope-gravel"];
 
-const MODES: [Mode; 2] = [Mode::Nominal, Mode::Modulated];
+const MODES: [Mode; 3] = [Mode::Nominal, Mode::Modulated, Mode::ModulatedAdaptive];
 
 /// One cycle of the table.
 #[derive(Debug, Clone, Serialize)]
@@ -99,6 +99,8 @@ struct Row {
     halts: usize,
     force_rmse_n_mean: Option<f64>,
     observer_rmse_n_mean: f64,
+    /// The pattern's medium scale (the preset's; the online estimate when adaptive).
+    pattern_scale_mean: f64,
     thesis_payload_t: Option<f64>,
 }
 
@@ -233,12 +235,10 @@ fn row(scenario: &str, mode: &'static str, runs: &[Run]) -> Row {
     let thesis = THESIS_PAYLOAD_T
         .iter()
         .find(|(name, _, _)| *name == scenario)
-        .map(|(_, nominal, modulated)| {
-            if mode == "nominal" {
-                *nominal
-            } else {
-                *modulated
-            }
+        .and_then(|(_, nominal, modulated)| match mode {
+            "nominal" => Some(*nominal),
+            "modulated" => Some(*modulated),
+            _ => None,
         });
     Row {
         scenario: scenario.to_owned(),
@@ -261,6 +261,7 @@ fn row(scenario: &str, mode: &'static str, runs: &[Run]) -> Row {
         halts: ok.iter().filter(|r| r.halted).count(),
         force_rmse_n_mean: (!rmse.is_empty()).then(|| mean(rmse.into_iter()).0),
         observer_rmse_n_mean: mean(ok.iter().map(|r| r.observer_rmse_n)).0,
+        pattern_scale_mean: mean(ok.iter().map(|r| r.pattern_scale)).0,
         thesis_payload_t: thesis,
     }
 }
@@ -312,6 +313,29 @@ fn acceptance(rows: &[Row]) -> Vec<Acceptance> {
             ),
         });
     }
+    for modulated in rows.iter().filter(|r| r.mode == "modulated") {
+        let Some(adaptive) = find(&modulated.scenario, "modulated-adaptive") else {
+            continue;
+        };
+        lines.push(Acceptance {
+            claim: format!(
+                "{}: adaptive payload ≥ hand-tuned modulated, with 0 overloads",
+                modulated.scenario
+            ),
+            holds: complete(modulated)
+                && complete(adaptive)
+                && adaptive.payload_t_mean >= modulated.payload_t_mean
+                && adaptive.overload_events == 0,
+            figures: format!(
+                "{:.2} t vs {:.2} t, {} events (scale {:.2}){}",
+                adaptive.payload_t_mean,
+                modulated.payload_t_mean,
+                adaptive.overload_events,
+                adaptive.pattern_scale_mean,
+                failures(&[modulated, adaptive])
+            ),
+        });
+    }
     for scenario in BASIC {
         let Some(modulated) = find(scenario, "modulated") else {
             continue;
@@ -349,16 +373,16 @@ fn failures(rows: &[&Row]) -> String {
 
 fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
     println!(
-        "| scenario | mode | payload t | thesis t | fill % | peak force kN (max) | overloads (lift/drag/stall) | halts | force vs pattern kN | observer kN |"
+        "| scenario | mode | payload t | thesis t | fill % | peak force kN (max) | overloads (lift/drag/stall) | halts | pattern scale | force vs pattern kN | observer kN |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let thesis = r
             .thesis_payload_t
             .map_or("-".to_owned(), |t| format!("{t:.3}"));
         if r.failed == r.runs {
             println!(
-                "| {} | {} | no result: {} | {thesis} | | | | | | |",
+                "| {} | {} | no result: {} | {thesis} | | | | | | | |",
                 r.scenario,
                 r.mode,
                 r.failure.as_deref().unwrap_or("-")
@@ -371,7 +395,7 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
             String::new()
         };
         println!(
-            "| {} | {} | {:.2} ± {:.2}{failed} | {thesis} | {:.0} | {:.0} ({:.0}) | {} ({}/{}/{}) | {} | {} | {:.1} |",
+            "| {} | {} | {:.2} ± {:.2}{failed} | {thesis} | {:.0} | {:.0} ({:.0}) | {} ({}/{}/{}) | {} | {:.2} | {} | {:.1} |",
             r.scenario,
             r.mode,
             r.payload_t_mean,
@@ -384,6 +408,7 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
             r.drag_events,
             r.stall_events,
             r.halts,
+            r.pattern_scale_mean,
             r.force_rmse_n_mean
                 .map_or("-".to_owned(), |f| format!("{:.1}", f / 1e3)),
             r.observer_rmse_n_mean / 1e3,

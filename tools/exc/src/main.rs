@@ -11,6 +11,7 @@ mod experiments;
 mod launch;
 mod parallel;
 mod recover;
+mod report;
 mod reset;
 mod run;
 mod sim;
@@ -55,6 +56,8 @@ enum Command {
     Train(train::Args),
     /// Every scenario nominal and modulated with the learned planner, K seeds: the table.
     Experiments(experiments::Args),
+    /// A log as a Markdown report with SVG plots (force vs pattern, tip path, payload).
+    Report(report::Args),
     /// Rewrite a truncated MCAP log (a killed recorder, a full disk) into a valid one.
     Recover(recover::Args),
     /// Measure latency and throughput (DESIGN §12).
@@ -87,6 +90,7 @@ fn main() -> ExitCode {
         Command::Topics(args) => topics::main(args),
         Command::Reset(args) => reset::main(args),
         Command::Recover(args) => recover::main(args),
+        Command::Report(args) => report::main(args),
         Command::Sim(args) => sim::main(args),
         Command::Demos(args) => demos::main(args),
         Command::Dataset(args) => dataset::main(args),

@@ -42,8 +42,9 @@ pub struct Args {
     /// `realtime` (the simulator at 1 kHz) or `lockstep` (as fast as the set exchanges).
     #[arg(long, default_value = "realtime")]
     clock: ClockMode,
-    /// `modulated` (force-pattern modulation) or `nominal` (the plan alone).
-    #[arg(long, default_value = "modulated", value_parser = ["modulated", "nominal"])]
+    /// `modulated` (force-pattern modulation), `modulated-adaptive` (with the medium's
+    /// scale estimated in each cut) or `nominal` (the plan alone).
+    #[arg(long, default_value = "modulated", value_parser = ["modulated", "modulated-adaptive", "nominal"])]
     mode: String,
     /// Scenario under `config/scenarios/`.
     #[arg(long, default_value = "flat-clay")]

@@ -23,6 +23,10 @@ pub enum Mode {
     Nominal,
     /// The controller bends the plan by the expert force pattern.
     Modulated,
+    /// As `modulated`, with the pattern's medium scale estimated online during the first
+    /// part of the cut (`config/control.toml` `[modulation.adaptive]`) instead of the
+    /// soil preset's.
+    ModulatedAdaptive,
 }
 
 impl From<Mode> for CycleMode {
@@ -31,6 +35,7 @@ impl From<Mode> for CycleMode {
             Mode::OpenLoop => CycleMode::OpenLoop,
             Mode::Nominal => CycleMode::Nominal,
             Mode::Modulated => CycleMode::Modulated,
+            Mode::ModulatedAdaptive => CycleMode::ModulatedAdaptive,
         }
     }
 }
@@ -304,6 +309,7 @@ fn print_report(
         "hold_steps": result.hold_steps,
         "joint_limited_steps": result.joint_limited_steps,
         "wall_ms": wall_ms,
+        "pattern_scale": result.pattern_scale,
         "planner": if result.features.is_some() { "learned" } else { "taught" },
         "features": result.features.map(|f| json!({
             "slope_rad": f.slope_rad,

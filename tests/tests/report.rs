@@ -1,0 +1,123 @@
+//! `exc report`: a recorded run becomes a Markdown report with SVG plots whose numbers
+//! are the run's; a truncated log is reported up to its end and says so; a file that is
+//! not a log is refused naming it.
+
+#![allow(clippy::unwrap_used)]
+
+use exc_system_tests::{binary, unique_prefix, workspace};
+
+fn exc(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(binary("exc"))
+        .args(args)
+        .current_dir(workspace())
+        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("report"))
+        .output()
+        .unwrap()
+}
+
+fn ok(output: &std::process::Output) -> String {
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    stdout
+}
+
+/// The cycle rows of a report: (most in bucket t, to the truck t).
+fn cycle_rows(markdown: &str) -> Vec<(f64, f64)> {
+    markdown
+        .lines()
+        .skip_while(|l| !l.starts_with("| cycle |"))
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            (cells[4].parse().unwrap(), cells[5].parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    let stdout = ok(&exc(&[
+        "run",
+        "--clock",
+        "lockstep",
+        "--cycles",
+        "2",
+        "--json",
+        "--record",
+        log.to_str().unwrap(),
+    ]));
+    let cycles: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|v: &serde_json::Value| v.get("payload_t").is_some() && v.get("cycle").is_some())
+        .collect();
+    assert_eq!(cycles.len(), 2, "{stdout}");
+
+    let out = dir.path().join("report");
+    ok(&exc(&[
+        "report",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    println!("{markdown}");
+    for plot in ["force.svg", "path.svg", "payload.svg"] {
+        let svg = std::fs::read_to_string(out.join(plot)).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+            "{plot}"
+        );
+        assert!(markdown.contains(&format!("]({plot})")), "{plot} not shown");
+    }
+    let rows = cycle_rows(&markdown);
+    assert_eq!(rows.len(), 2, "{markdown}");
+    for (row, cycle) in rows.iter().zip(&cycles) {
+        let payload = cycle["payload_t"].as_f64().unwrap();
+        let dumped = cycle["dumped_t"].as_f64().unwrap();
+        // The most soil in the bucket is at least what was weighed, and what reached the
+        // truck is what the run reported.
+        assert!(
+            row.0 >= payload - 0.01 && row.0 < payload + 0.3,
+            "{row:?} vs {payload}"
+        );
+        assert!((row.1 - dumped).abs() < 0.05, "{row:?} vs {dumped}");
+    }
+    assert!(markdown.contains("supervisor enabled"), "{markdown}");
+
+    // A recorder killed mid-run leaves a cut file: the report covers what is there.
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let cut_out = dir.path().join("cut");
+    ok(&exc(&[
+        "report",
+        cut.to_str().unwrap(),
+        "--out",
+        cut_out.to_str().unwrap(),
+    ]));
+    let markdown = std::fs::read_to_string(cut_out.join("report.md")).unwrap();
+    assert!(markdown.contains("The log is truncated"), "{markdown}");
+    assert!(cut_out.join("force.svg").exists());
+}
+
+#[test]
+fn a_file_that_is_not_a_log_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = dir.path().join("notes.mcap");
+    std::fs::write(&bogus, "these are not the logs you are looking for").unwrap();
+    for file in [bogus.to_str().unwrap(), "no/such/file.mcap"] {
+        let output = exc(&["report", file, "--out", dir.path().to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{file}: {stderr}");
+        assert!(stderr.contains(file), "{stderr}");
+    }
+    assert!(!dir.path().join("report.md").exists());
+}
