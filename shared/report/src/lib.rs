@@ -639,11 +639,24 @@ fn kn_or_dash(n: Option<f64>) -> String {
     n.map_or("–".to_owned(), |n| format!("{:.0}", n / 1e3))
 }
 
+/// Plots draw at most this many points per series (a long log's SVG stays small).
+pub const MAX_PLOT_POINTS: usize = 2500;
+
+fn thinned<T: Copy>(series: &[T]) -> Vec<T> {
+    let stride = series.len().div_ceil(MAX_PLOT_POINTS).max(1);
+    series.iter().step_by(stride).copied().collect()
+}
+
 /// The report of `a`, titled `title` (the log's file name).
 pub fn render(a: &Analysis, title: &str) -> Result<Report, ReportError> {
     let cycles = a.cycles();
-    let mut plots = vec![force_plot(a)?];
-    plots.extend(path_plot(a)?);
+    let plotted = Analysis {
+        force: thinned(&a.force),
+        truth: thinned(&a.truth),
+        ..a.clone()
+    };
+    let mut plots = vec![force_plot(&plotted)?];
+    plots.extend(path_plot(&plotted)?);
     plots.extend(payload_plot(&cycles)?);
     let mut md = format!("# Report: {title}\n\n");
     if let Some(why) = &a.truncated {
