@@ -37,6 +37,10 @@ pub enum ReportError {
     },
 }
 
+/// A bucket that held this much soil (kg) and was then emptied into the truck ended a
+/// cycle (logs without controller status). Estimate: a third of the rated load.
+pub const POUR_MIN_KG: f64 = 1000.0;
+
 /// Series are kept at this period (s): 1 kHz channels are thinned to 100 Hz.
 pub const SAMPLE_S: f64 = 0.01;
 
@@ -90,8 +94,8 @@ pub struct CycleRow {
     pub max_bucket_t: Option<f64>,
     /// Soil poured into the truck during the cycle (t; needs the truth).
     pub dumped_t: Option<f64>,
-    /// Largest estimated tip force (N).
-    pub peak_estimate_n: f64,
+    /// Largest estimated tip force (N; none when the log has no estimate).
+    pub peak_estimate_n: Option<f64>,
     /// Largest true external load (N; needs the truth).
     pub peak_true_n: Option<f64>,
 }
@@ -299,7 +303,7 @@ impl Analysis {
                 .any(|&(_, c, p)| c == cycle && p == CyclePhase::Digging)
         };
         if spans.is_empty() {
-            spans.push((0, 0.0, self.duration_s));
+            spans = self.pours();
         } else {
             spans.retain(|&(cycle, _, _)| digging(cycle));
         }
@@ -324,11 +328,31 @@ impl Analysis {
                         .iter()
                         .filter(|p| inside(p.t_s) && p.estimate_n.is_finite())
                         .map(|p| p.estimate_n)
-                        .fold(0.0, f64::max),
+                        .reduce(f64::max),
                     peak_true_n: has_truth.then(|| max(&|p| p.force_n)),
                 }
             })
             .collect()
+    }
+
+    /// Without controller status (an operator's log, `exc sim`): a cycle ends where a
+    /// pour has emptied the bucket (it held at least [`POUR_MIN_KG`], then less than a
+    /// tenth of that); the whole log is one cycle when there was no pour.
+    fn pours(&self) -> Vec<(u64, f64, f64)> {
+        let mut spans = Vec::new();
+        let (mut from, mut loaded) = (0.0, false);
+        for p in &self.truth {
+            if p.bucket_kg >= POUR_MIN_KG {
+                loaded = true;
+            } else if loaded && p.bucket_kg < 0.1 * POUR_MIN_KG && p.dumped_kg > 0.0 {
+                spans.push((spans.len() as u64, from, p.t_s));
+                (from, loaded) = (p.t_s, false);
+            }
+        }
+        if spans.is_empty() || from < self.duration_s - 1.0 {
+            spans.push((spans.len() as u64, from, self.duration_s));
+        }
+        spans
     }
 
     /// RMS of the estimate minus the pattern where the pattern is defined (N).
@@ -703,23 +727,30 @@ pub fn render(a: &Analysis, title: &str) -> Result<Report, ReportError> {
     md.push_str("| cycle | from s | to s | most in bucket t | to the truck t | peak estimate kN | peak true load kN |\n|---|---|---|---|---|---|---|\n");
     for c in &cycles {
         md.push_str(&format!(
-            "| {} | {:.2} | {:.2} | {} | {} | {:.0} | {} |\n",
+            "| {} | {:.2} | {:.2} | {} | {} | {} | {} |\n",
             c.cycle,
             c.span_s.0,
             c.span_s.1,
             c.max_bucket_t.map_or("–".to_owned(), |t| format!("{t:.2}")),
             c.dumped_t.map_or("–".to_owned(), |t| format!("{t:.2}")),
-            c.peak_estimate_n / 1e3,
+            kn_or_dash(c.peak_estimate_n),
             kn_or_dash(c.peak_true_n)
         ));
     }
-    md.push_str(&format!(
-        "\nEstimate vs pattern (where the pattern is defined): {} kN RMS; estimate vs the true load: {} kN RMS ({} ms samples).\n\n",
-        kn_or_dash(a.force_rmse_n()).replace("–", "no pattern"),
-        a.observer_rmse_n()
-            .map_or("no truth".to_owned(), |n| format!("{:.1}", n / 1e3)),
-        (SAMPLE_S * 1e3) as u32
-    ));
+    let has_estimate = a.force.iter().any(|p| p.estimate_n.is_finite());
+    md.push('\n');
+    if !has_estimate {
+        md.push_str("No force estimate in this log (an operator's log has none: `exc dataset` computes it).\n\n");
+    } else {
+        md.push_str(&format!(
+            "Estimate vs pattern (where the pattern is defined): {}; estimate vs the true load: {} ({} ms samples).\n\n",
+            a.force_rmse_n()
+                .map_or("no pattern in the log".to_owned(), |n| format!("{:.1} kN RMS", n / 1e3)),
+            a.observer_rmse_n()
+                .map_or("no truth in the log".to_owned(), |n| format!("{:.1} kN RMS", n / 1e3)),
+            (SAMPLE_S * 1e3) as u32
+        ));
+    }
     for plot in &plots {
         md.push_str(&format!("![{}]({})\n\n", plot.file, plot.file));
     }
@@ -789,6 +820,29 @@ mod tests {
         assert_eq!(cycles[1].span_s, (12.0, 28.0));
         assert_eq!(cycles[1].max_bucket_t, Some(3.1));
         assert!((cycles[1].dumped_t.unwrap() - 3.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn without_controller_status_a_pour_ends_a_cycle() {
+        // An operator's log: two loads poured, then the log ends while digging a third.
+        let a = Analysis {
+            duration_s: 40.0,
+            truth: vec![
+                truth(1.0, 0.0, 0.0),
+                truth(5.0, 3900.0, 0.0),
+                truth(10.0, 20.0, 3880.0),
+                truth(15.0, 3500.0, 3880.0),
+                truth(20.0, 0.0, 7380.0),
+                truth(30.0, 2000.0, 7380.0),
+            ],
+            ..Default::default()
+        };
+        let cycles = a.cycles();
+        let spans: Vec<(f64, f64)> = cycles.iter().map(|c| c.span_s).collect();
+        assert_eq!(spans, [(0.0, 10.0), (10.0, 20.0), (20.0, 40.0)]);
+        assert_eq!(cycles[0].max_bucket_t, Some(3.9));
+        assert!((cycles[1].dumped_t.unwrap() - 3.5).abs() < 1e-12);
+        assert_eq!(cycles[0].peak_estimate_n, None);
     }
 
     #[test]
