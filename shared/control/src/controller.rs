@@ -51,6 +51,8 @@ pub struct ControlStats {
     pub holds: u64,
     /// Steps whose reference was clamped into the joint limits.
     pub joint_limited: u64,
+    /// Plans started early because the approach touched the ground.
+    pub contact_starts: u64,
 }
 
 struct ActivePlan {
@@ -105,6 +107,12 @@ pub struct Controller {
     dump_rad: Vector3<f64>,
     stage: Option<Stage>,
 }
+
+/// The approach to a plan's start ends at ground contact only this close above the start
+/// (m): higher up the force is no ground the plan could be meant for (a load swinging,
+/// a model error in the air). Estimate: the ground the plan was made for is wrong by
+/// decimetres, not metres.
+pub const APPROACH_CONTACT_BAND_M: f64 = 1.0;
 
 fn hold_name(reason: &str) -> Name {
     Name::new(reason)
@@ -542,7 +550,31 @@ impl Controller {
             Stage::Done { at } => (*at, CyclePhase::Done),
             Stage::Return { to, waited_s } => {
                 let r = to.step(dt);
-                if to.done() {
+                // Ground contact ends the move: the plan starts where the bucket touched,
+                // from rest at the reference's pose. A plan whose start lies in the ground
+                // (features that put the ground deeper than it is) would otherwise be dug
+                // to by a move nothing modulates (measured, learned wrong-terrain: 0.39 m
+                // deep at 60 kN before the plan began).
+                let tip = self.kinematics.forward(&r);
+                let near_start = self
+                    .plan
+                    .as_ref()
+                    .is_some_and(|p| tip.z_m < p.dmp.dims[1].start() + APPROACH_CONTACT_BAND_M);
+                let touched =
+                    near_start && estimate.valid && estimate.force_norm_n > self.contact_force_n;
+                if touched {
+                    self.stage = None;
+                    if let Some(plan) = self.plan.as_mut() {
+                        plan.positioned = true;
+                        for (state, y) in
+                            plan.states.iter_mut().zip([tip.x_m, tip.z_m, tip.phi_rad])
+                        {
+                            state.y = y;
+                            state.v = 0.0;
+                        }
+                    }
+                    self.stats.contact_starts += 1;
+                } else if to.done() {
                     // The plan starts once the bucket is at its start.
                     if arrived(&r) || *waited_s >= MAX_SETTLE_S {
                         self.stage = None;
@@ -711,8 +743,12 @@ mod tests {
     const CONTROL: &str = include_str!("../../../config/control.toml");
 
     fn controller(mode: ControlMode) -> (Controller, NominalPlan) {
-        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
         let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        controller_with(mode, &config)
+    }
+
+    fn controller_with(mode: ControlMode, config: &ControlConfig) -> (Controller, NominalPlan) {
+        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
         // A flat 50 kN pattern.
         let pattern = ForcePattern::new(
             vec![
@@ -731,7 +767,7 @@ mod tests {
         )
         .unwrap();
         let dmp = DmpConfig::default();
-        let c = Controller::new(&model, &config, dmp, pattern, 1.0, mode).unwrap();
+        let c = Controller::new(&model, config, dmp, pattern, 1.0, mode).unwrap();
         // A horizontal drag 0.3 m below the start posture's tip.
         let start = model.kinematics.forward(&Vector3::new(0.35, -1.4, -0.5));
         let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
@@ -865,8 +901,11 @@ mod tests {
 
     #[test]
     fn after_the_plan_the_load_goes_to_the_truck_and_the_next_plan_starts_at_its_start() {
-        let (mut c, plan) = controller(ControlMode::Nominal);
-        let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        let mut config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        // This synthetic arm's pressures do not follow its motion: its estimate is no
+        // ground contact, which would end the return early.
+        config.modulation.contact_force_n = 1e12;
+        let (mut c, plan) = controller_with(ControlMode::Nominal, &config);
         let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
         let dump = model
             .kinematics

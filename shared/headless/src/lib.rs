@@ -237,6 +237,8 @@ pub struct CycleResult {
     pub hold_steps: u64,
     /// Steps whose reference was clamped into the joint limits.
     pub joint_limited_steps: u64,
+    /// Plans started where the approach touched the ground, before the plan's own start.
+    pub contact_starts: u64,
     /// Times the estimate crossed the force limit.
     pub would_halt_count: u32,
     /// The pattern's medium scale the cut ended with (the preset's, or the online
@@ -401,6 +403,7 @@ pub fn run_cycle(
         peak_estimate_n: peak_estimate,
         hold_steps: stats.holds,
         joint_limited_steps: stats.joint_limited,
+        contact_starts: stats.contact_starts,
         would_halt_count: supervisor.status().would_halt_count,
         pattern_scale,
         features,

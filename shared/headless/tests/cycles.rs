@@ -136,6 +136,30 @@ fn the_adaptive_scale_finds_the_medium_without_its_preset() {
 }
 
 #[test]
+fn the_approach_to_a_plan_that_starts_in_the_ground_stops_at_the_ground() {
+    // wrong-terrain: the features put the ground 0.4 m deeper, so the learned plan starts
+    // 0.4 m inside it; the move there must not dig its way down.
+    let model = config_dir().join("planner/model.toml");
+    for (scenario, contact_start) in [("wrong-terrain", true), ("flat-clay", false)] {
+        let setup = CycleSetup::load_learned(&config_dir(), scenario, &[], &model).unwrap();
+        let ground_z = setup.sim.scenario.terrain.ground_z_m;
+        let mut deepest_approach = 0.0f64;
+        let r = run_cycle(&setup, Mode::Modulated, false, |view| {
+            if view.control.phase == exc_control::CyclePhase::Returning {
+                deepest_approach = deepest_approach.max(ground_z - view.sim.truth.tip.z_m);
+            }
+        })
+        .unwrap();
+        println!(
+            "{scenario}: contact starts {}, deepest during the approach {deepest_approach:.3} m,              payload {:.2} t, overloads {}",
+            r.contact_starts, r.report.payload_t, r.report.overload_events
+        );
+        assert_eq!(r.contact_starts > 0, contact_start, "{scenario}");
+        assert!(deepest_approach < 0.05, "{scenario}: {deepest_approach}");
+    }
+}
+
+#[test]
 fn a_bad_configuration_is_refused_at_start_naming_the_key() {
     let e = CycleSetup::load(&config_dir(), "flat-clay", &["supervisor.mode=off".into()])
         .unwrap_err()
