@@ -60,11 +60,6 @@ impl LearnedPlanner {
         }
     }
 
-    /// The model's card (what it was trained on).
-    pub fn policy(&self) -> &Policy {
-        &self.policy
-    }
-
     /// The latest features, as the planner was told them (biased).
     pub fn latest(&self) -> Option<&TerrainFeatures> {
         self.latest.as_ref()

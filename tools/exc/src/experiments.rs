@@ -418,9 +418,62 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
     for a in acceptance {
         println!(
             "{} {} ({})",
-            if a.holds { "holds: " } else { "FAILS: " },
+            if a.holds { "holds:" } else { "FAILS:" },
             a.claim,
             a.figures
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(scenario: &str, mode: &'static str, payload_t: f64, events: u32) -> Row {
+        Row {
+            scenario: scenario.into(),
+            mode,
+            runs: 3,
+            failed: 0,
+            failure: None,
+            payload_t_mean: payload_t,
+            payload_t_sd: 0.0,
+            fill_ratio_mean: payload_t / 3.0,
+            peak_force_n_mean: 2e5,
+            peak_force_n_max: 2e5,
+            overload_events: events,
+            lift_events: 0,
+            drag_events: events,
+            stall_events: 0,
+            halts: 0,
+            force_rmse_n_mean: None,
+            observer_rmse_n_mean: 0.0,
+            pattern_scale_mean: 1.0,
+            thesis_payload_t: None,
+        }
+    }
+
+    #[test]
+    fn acceptance_lines_decide_on_the_figures_and_fail_without_results() {
+        let rows = vec![
+            row("wrong-terrain", "nominal", 3.0, 12),
+            row("wrong-terrain", "modulated", 3.5, 0),
+        ];
+        let lines = acceptance(&rows);
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(lines.iter().all(|l| l.holds), "{lines:?}");
+
+        let mut worse = rows.clone();
+        worse[1].overload_events = 1;
+        worse[1].payload_t_mean = 2.9;
+        assert!(acceptance(&worse).iter().all(|l| !l.holds));
+
+        // A scenario whose runs had no plan fails its lines and says why.
+        let mut missing = rows;
+        missing[1].failed = 3;
+        missing[1].failure = Some("no plan: features: fit residual".into());
+        let lines = acceptance(&missing);
+        assert!(lines.iter().all(|l| !l.holds));
+        assert!(lines[0].figures.contains("no plan"), "{}", lines[0].figures);
     }
 }
