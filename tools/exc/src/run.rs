@@ -254,6 +254,22 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         0.0
     };
     let deadline_misses: u64 = misses.values().sum();
+    // Where they were (the worst process), and what they mean in lockstep.
+    let mut about: Vec<String> = misses
+        .iter()
+        .max_by_key(|(_, n)| **n)
+        .filter(|(_, n)| **n > 0)
+        .map(|(name, n)| format!("most in {name}: {n}"))
+        .into_iter()
+        .collect();
+    if deadline_misses > 0 && args.clock == ClockMode::Lockstep {
+        about.push("wall clock: lockstep's results do not depend on them".into());
+    }
+    let about = if about.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", about.join("; "))
+    };
     let halted = halt.as_ref().is_some_and(|(r, _)| *r != HaltReason::None);
     if args.json {
         println!(
@@ -271,7 +287,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         );
     } else {
         println!(
-            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{}",
+            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{about}{}",
             cycles.len(),
             total_kg / 1000.0,
             m3_per_h,
