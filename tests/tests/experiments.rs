@@ -34,7 +34,11 @@ fn one_scenario_one_seed_reports_every_metric_with_the_learned_planner() {
     assert_eq!(value["planner"], "learned");
     let runs = value["runs"].as_array().unwrap();
     let modes: Vec<&str> = runs.iter().map(|r| r["mode"].as_str().unwrap()).collect();
-    assert_eq!(modes, ["nominal", "modulated"], "{value}");
+    assert_eq!(
+        modes,
+        ["nominal", "modulated", "modulated-adaptive"],
+        "{value}"
+    );
     for run in runs {
         assert_eq!(run["scenario"], "flat-clay");
         assert!(run.get("error").is_none(), "{run}");
@@ -48,8 +52,22 @@ fn one_scenario_one_seed_reports_every_metric_with_the_learned_planner() {
         assert!(payload > 2.0, "{run}");
         assert_eq!(run["halted"], false, "{run}");
     }
-    let summary = value["summary"].as_array().unwrap();
-    assert_eq!(summary.len(), 2);
+    // DESIGN §14's rows.
+    let summary = value["rows"].as_array().unwrap();
+    assert_eq!(summary.len(), 3);
+    for row in summary {
+        for key in [
+            "scenario",
+            "mode",
+            "payload_t_mean",
+            "payload_t_sd",
+            "overload_events_mean",
+            "halted_count",
+            "thesis_payload_t",
+        ] {
+            assert!(row.get(key).is_some(), "{key} missing: {row}");
+        }
+    }
     assert_eq!(summary[0]["thesis_payload_t"], 1.937);
     let nominal = runs[0]["payload_t"].as_f64().unwrap();
     assert!((summary[0]["payload_t_mean"].as_f64().unwrap() - nominal).abs() < 1e-12);

@@ -39,7 +39,8 @@ pub struct Args {
     /// Override a scenario key in every run (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
-    /// Print JSON on stdout (every run, the summary and the acceptance lines).
+    /// Print JSON on stdout: `rows` (DESIGN §14: per scenario and mode), every run and the
+    /// acceptance lines.
     #[arg(long)]
     json: bool,
     /// The configuration directory.
@@ -92,11 +93,14 @@ struct Row {
     fill_ratio_mean: f64,
     peak_force_n_mean: f64,
     peak_force_n_max: f64,
-    overload_events: u32,
+    /// Overload events summed over the runs, and per run.
+    overload_events_total: u32,
+    overload_events_mean: f64,
     lift_events: u32,
     drag_events: u32,
     stall_events: u32,
-    halts: usize,
+    /// Runs the supervisor halted (or, in monitor mode, would have).
+    halted_count: usize,
     force_rmse_n_mean: Option<f64>,
     observer_rmse_n_mean: f64,
     /// The pattern's medium scale (the preset's; the online estimate when adaptive).
@@ -185,7 +189,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             "seeds": args.seeds,
             "roughness_m": args.roughness_m,
             "runs": runs,
-            "summary": rows,
+            "rows": rows,
             "acceptance": acceptance,
         });
         println!("{value}");
@@ -254,11 +258,12 @@ fn row(scenario: &str, mode: &'static str, runs: &[Run]) -> Row {
             .iter()
             .map(|r| r.report.peak_force_n)
             .fold(f64::NAN, f64::max),
-        overload_events: ok.iter().map(|r| r.report.overload_events).sum(),
+        overload_events_total: ok.iter().map(|r| r.report.overload_events).sum(),
+        overload_events_mean: mean(ok.iter().map(|r| f64::from(r.report.overload_events))).0,
         lift_events: ok.iter().map(|r| r.report.lift_events).sum(),
         drag_events: ok.iter().map(|r| r.report.drag_events).sum(),
         stall_events: ok.iter().map(|r| r.report.stall_events).sum(),
-        halts: ok.iter().filter(|r| r.halted).count(),
+        halted_count: ok.iter().filter(|r| r.halted).count(),
         force_rmse_n_mean: (!rmse.is_empty()).then(|| mean(rmse.into_iter()).0),
         observer_rmse_n_mean: mean(ok.iter().map(|r| r.observer_rmse_n)).0,
         pattern_scale_mean: mean(ok.iter().map(|r| r.pattern_scale)).0,
@@ -301,14 +306,14 @@ fn acceptance(rows: &[Row]) -> Vec<Acceptance> {
             ),
             holds: complete(nominal)
                 && complete(modulated)
-                && nominal.overload_events > 0
-                && modulated.overload_events == 0
-                && modulated.halts == 0,
+                && nominal.overload_events_total > 0
+                && modulated.overload_events_total == 0
+                && modulated.halted_count == 0,
             figures: format!(
                 "nominal {} events, modulated {} events and {} halts{}",
-                nominal.overload_events,
-                modulated.overload_events,
-                modulated.halts,
+                nominal.overload_events_total,
+                modulated.overload_events_total,
+                modulated.halted_count,
                 failures(&[nominal, modulated])
             ),
         });
@@ -325,12 +330,12 @@ fn acceptance(rows: &[Row]) -> Vec<Acceptance> {
             holds: complete(modulated)
                 && complete(adaptive)
                 && adaptive.payload_t_mean >= modulated.payload_t_mean
-                && adaptive.overload_events == 0,
+                && adaptive.overload_events_total == 0,
             figures: format!(
                 "{:.2} t vs {:.2} t, {} events (scale {:.2}){}",
                 adaptive.payload_t_mean,
                 modulated.payload_t_mean,
-                adaptive.overload_events,
+                adaptive.overload_events_total,
                 adaptive.pattern_scale_mean,
                 failures(&[modulated, adaptive])
             ),
@@ -403,11 +408,11 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
             100.0 * r.fill_ratio_mean,
             r.peak_force_n_mean / 1e3,
             r.peak_force_n_max / 1e3,
-            r.overload_events,
+            r.overload_events_total,
             r.lift_events,
             r.drag_events,
             r.stall_events,
-            r.halts,
+            r.halted_count,
             r.pattern_scale_mean,
             r.force_rmse_n_mean
                 .map_or("-".to_owned(), |f| format!("{:.1}", f / 1e3)),
@@ -441,11 +446,12 @@ mod tests {
             fill_ratio_mean: payload_t / 3.0,
             peak_force_n_mean: 2e5,
             peak_force_n_max: 2e5,
-            overload_events: events,
+            overload_events_total: events,
+            overload_events_mean: f64::from(events) / 3.0,
             lift_events: 0,
             drag_events: events,
             stall_events: 0,
-            halts: 0,
+            halted_count: 0,
             force_rmse_n_mean: None,
             observer_rmse_n_mean: 0.0,
             pattern_scale_mean: 1.0,
@@ -464,7 +470,7 @@ mod tests {
         assert!(lines.iter().all(|l| l.holds), "{lines:?}");
 
         let mut worse = rows.clone();
-        worse[1].overload_events = 1;
+        worse[1].overload_events_total = 1;
         worse[1].payload_t_mean = 2.9;
         assert!(acceptance(&worse).iter().all(|l| !l.holds));
 
