@@ -215,7 +215,7 @@ fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(
-        stderr.contains("the planner has no plan for cycle 1: features: fit residual"),
+        stderr.contains("the planner has no plan for cycle 1: features: residual"),
         "{stderr}"
     );
     // The controller held: it never started a cycle; the supervisor says why it waits

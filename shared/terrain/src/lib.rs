@@ -228,11 +228,13 @@ impl LeastSquaresProblem<f64, Dyn, U5> for LineAndGaussian<'_> {
     }
 }
 
-/// Why a profile gave no usable fit.
+/// Why a profile gave no usable fit. The texts are short: they travel in a 32-byte
+/// `Name` (the features' `invalid_reason`, and the planner's reason with "features: "
+/// before it).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Invalid {
     /// Too few cells with enough points.
-    #[error("{cells} profile cells with points, {needed} needed")]
+    #[error("{cells}/{needed} profile cells")]
     TooFewCells {
         /// Cells found.
         cells: usize,
@@ -240,10 +242,10 @@ pub enum Invalid {
         needed: usize,
     },
     /// The optimiser stopped without converging.
-    #[error("the fit did not converge")]
+    #[error("fit did not converge")]
     NotConverged,
     /// The fitted curve is off the points.
-    #[error("fit residual {rms_m:.3} m above {max_m:.3} m")]
+    #[error("residual {rms_m:.2} > {max_m:.2} m")]
     Residual {
         /// RMS residual.
         rms_m: f64,
@@ -251,7 +253,7 @@ pub enum Invalid {
         max_m: f64,
     },
     /// NaN or infinity in the result.
-    #[error("the fit is not finite")]
+    #[error("fit not finite")]
     NotFinite,
 }
 

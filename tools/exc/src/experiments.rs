@@ -477,7 +477,7 @@ mod tests {
         // A scenario whose runs had no plan fails its lines and says why.
         let mut missing = rows;
         missing[1].failed = 3;
-        missing[1].failure = Some("no plan: features: fit residual".into());
+        missing[1].failure = Some("no plan: features: residual 0.17 > 0.10 m".into());
         let lines = acceptance(&missing);
         assert!(lines.iter().all(|l| !l.holds));
         assert!(lines[0].figures.contains("no plan"), "{}", lines[0].figures);
