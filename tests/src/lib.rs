@@ -211,3 +211,34 @@ pub const CYCLE_METRICS: [&str; 12] = [
     "observer_rmse_n",
     "max_depth_m",
 ];
+
+/// Runs `exc <args>` from the repository root (as the README does: `config/`) on its own
+/// service prefix, so a command that opens the bus meets no other test's set.
+pub fn exc(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(binary("exc"))
+        .args(args)
+        .current_dir(workspace())
+        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("cli"))
+        .output()
+        .unwrap_or_else(|e| panic!("exc {args:?}: {e}"))
+}
+
+/// The stdout of `exc <args>`, which must succeed.
+pub fn exc_ok(args: &[&str]) -> String {
+    let out = exc(args);
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{args:?}: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+/// `exc <args>` must refuse its input (exit code 2) with `needle` in what it says.
+pub fn exc_refused(args: &[&str], needle: &str) {
+    let out = exc(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(stderr.contains(needle), "{args:?}: {stderr}");
+}

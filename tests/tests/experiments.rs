@@ -4,15 +4,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use exc_system_tests::{binary, workspace};
-
-fn exc(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(binary("exc"))
-        .args(args)
-        .current_dir(workspace())
-        .output()
-        .unwrap()
-}
+use exc_system_tests::{exc, exc_refused};
 
 #[test]
 fn one_scenario_one_seed_reports_every_metric_with_the_learned_planner() {
@@ -94,9 +86,6 @@ fn bad_flags_are_refused_naming_them() {
             "model.toml",
         ),
     ] {
-        let output = exc(&args);
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        exc_refused(&args, needle);
     }
 }

@@ -4,35 +4,8 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::Path;
-use std::process::Output;
 
-use exc_system_tests::{binary, workspace};
-
-fn exc(args: &[&str]) -> Output {
-    std::process::Command::new(binary("exc"))
-        .args(args)
-        .current_dir(workspace())
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = exc(args);
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{args:?}: {stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
-
-fn refused(args: &[&str], needle: &str) {
-    let out = exc(args);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-    assert!(stderr.contains(needle), "{args:?}: {stderr}");
-}
+use exc_system_tests::{exc_ok, exc_refused};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -44,7 +17,7 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     let (demos, data) = (dir.path().join("demos"), dir.path().join("dataset"));
     let model = dir.path().join("model.safetensors");
     let pattern = dir.path().join("pattern.toml");
-    let out = ok(&[
+    let out = exc_ok(&[
         "demos",
         "--out",
         s(&demos),
@@ -62,7 +35,7 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     assert_eq!(report["files"], 3, "{report}");
     assert_eq!(report["operators"][0]["cycles"], 15, "{report}");
 
-    let out = ok(&[
+    let out = exc_ok(&[
         "dataset",
         s(&demos),
         "--out",
@@ -83,7 +56,7 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     let text = std::fs::read_to_string(&pattern).unwrap();
     assert!(text.contains("mean of 15 expert cycles"), "{text}");
 
-    let out = ok(&[
+    let train = [
         "train",
         "--dataset",
         s(&data),
@@ -94,7 +67,8 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         "--epochs",
         "300",
         "--json",
-    ]);
+    ];
+    let out = exc_ok(&train);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(report["train_samples"], 10, "{report}");
     assert_eq!(report["validation_samples"], 5, "{report}");
@@ -102,28 +76,17 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     let text = std::fs::read_to_string(&card).unwrap();
     assert!(text.contains("exc demos: a simulated operator"), "{text}");
     // Same seed, same model.
-    let again = ok(&[
-        "train",
-        "--dataset",
-        s(&data),
-        "--out",
-        s(&model),
-        "--validation-terrains",
-        "slope-10",
-        "--epochs",
-        "300",
-        "--json",
-    ]);
+    let again = exc_ok(&train);
     let again: serde_json::Value = serde_json::from_str(again.trim()).unwrap();
     assert_eq!(again["train_loss"], report["train_loss"]);
 
     // Bad input, named.
-    refused(
+    exc_refused(
         &["dataset", s(dir.path()), "--out", s(&data)],
         "no .mcap logs",
     );
     std::fs::write(dir.path().join("junk.mcap"), b"not a log").unwrap();
-    refused(
+    exc_refused(
         &[
             "dataset",
             s(&dir.path().join("junk.mcap")),
@@ -132,11 +95,11 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         ],
         "junk.mcap",
     );
-    refused(
+    exc_refused(
         &["train", "--dataset", s(&demos), "--out", s(&model)],
         "dataset.json",
     );
-    refused(
+    exc_refused(
         &[
             "train",
             "--dataset",
@@ -148,11 +111,11 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         ],
         "no cycles",
     );
-    refused(
+    exc_refused(
         &["demos", "--out", s(&demos), "--terrains", "slope-70"],
         "slope-70",
     );
-    refused(
+    exc_refused(
         &["demos", "--out", s(&demos), "--operators", "pro"],
         "unknown operator 'pro'",
     );

@@ -4,26 +4,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use exc_system_tests::{binary, unique_prefix, workspace};
-
-fn exc(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(binary("exc"))
-        .args(args)
-        .current_dir(workspace())
-        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("report"))
-        .output()
-        .unwrap()
-}
-
-fn ok(output: &std::process::Output) -> String {
-    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
-    assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    stdout
-}
+use exc_system_tests::{exc_ok, exc_refused};
 
 /// The cycle rows of a report: (most in bucket t, to the truck t).
 fn cycle_rows(markdown: &str) -> Vec<(f64, f64)> {
@@ -43,7 +24,7 @@ fn cycle_rows(markdown: &str) -> Vec<(f64, f64)> {
 fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.mcap");
-    let stdout = ok(&exc(&[
+    let stdout = exc_ok(&[
         "run",
         "--clock",
         "lockstep",
@@ -52,7 +33,7 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
         "--json",
         "--record",
         log.to_str().unwrap(),
-    ]));
+    ]);
     let cycles: Vec<serde_json::Value> = stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -61,12 +42,12 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     assert_eq!(cycles.len(), 2, "{stdout}");
 
     let out = dir.path().join("report");
-    ok(&exc(&[
+    exc_ok(&[
         "report",
         log.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]));
+    ]);
     let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
     println!("{markdown}");
     for plot in ["force.svg", "path.svg", "payload.svg"] {
@@ -97,12 +78,12 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let cut_out = dir.path().join("cut");
-    ok(&exc(&[
+    exc_ok(&[
         "report",
         cut.to_str().unwrap(),
         "--out",
         cut_out.to_str().unwrap(),
-    ]));
+    ]);
     let markdown = std::fs::read_to_string(cut_out.join("report.md")).unwrap();
     assert!(markdown.contains("The log is truncated"), "{markdown}");
     assert!(cut_out.join("force.svg").exists());
@@ -114,10 +95,10 @@ fn a_file_that_is_not_a_log_is_refused_naming_it() {
     let bogus = dir.path().join("notes.mcap");
     std::fs::write(&bogus, "these are not the logs you are looking for").unwrap();
     for file in [bogus.to_str().unwrap(), "no/such/file.mcap"] {
-        let output = exc(&["report", file, "--out", dir.path().to_str().unwrap()]);
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{file}: {stderr}");
-        assert!(stderr.contains(file), "{stderr}");
+        exc_refused(
+            &["report", file, "--out", dir.path().to_str().unwrap()],
+            file,
+        );
     }
     assert!(!dir.path().join("report.md").exists());
 }

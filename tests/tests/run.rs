@@ -2,24 +2,11 @@
 
 #![allow(clippy::unwrap_used)]
 
-use exc_system_tests::{binary, unique_prefix, workspace};
+use exc_system_tests::{exc, exc_ok, exc_refused, workspace};
 
-/// Runs `exc <args>` from the repository root (as the README does: config/sim.toml,
-/// config/) on its own service prefix; returns its JSON lines.
+/// `exc <args>`'s JSON lines; it must succeed.
 fn exc_json(args: &[&str]) -> Vec<serde_json::Value> {
-    let output = std::process::Command::new(binary("exc"))
-        .args(args)
-        .current_dir(workspace())
-        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("run"))
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
-    assert!(
-        output.status.success(),
-        "{args:?}: {stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    stdout
+    exc_ok(args)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
         .collect()
@@ -121,14 +108,7 @@ fn lockstep_overloads_are_those_of_the_headless_loop() {
 #[test]
 fn exc_run_refuses_a_cycle_count_it_cannot_dig() {
     for cycles in ["0", "11", "three"] {
-        let output = std::process::Command::new(binary("exc"))
-            .args(["run", "--cycles", cycles])
-            .current_dir(workspace())
-            .output()
-            .unwrap();
-        assert_eq!(output.status.code(), Some(2), "--cycles {cycles}");
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert!(stderr.contains("--cycles"), "{stderr}");
+        exc_refused(&["run", "--cycles", cycles], "--cycles");
     }
 }
 
@@ -200,18 +180,13 @@ fn the_learned_planner_digs_a_slope_it_was_not_trained_on_without_overload() {
 fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
     // LiDAR returns 1 m noisy: no line and Gaussian fits the strip within 10 cm, the
     // features are invalid, the planner plans nothing.
-    let output = std::process::Command::new(binary("exc"))
-        .args([
-            "run",
-            "--clock",
-            "lockstep",
-            "--set",
-            "sensors.lidar_noise_m=1.0",
-        ])
-        .current_dir(workspace())
-        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("noplan"))
-        .output()
-        .unwrap();
+    let output = exc(&[
+        "run",
+        "--clock",
+        "lockstep",
+        "--set",
+        "sensors.lidar_noise_m=1.0",
+    ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(

@@ -372,8 +372,9 @@ impl Controller {
             && let Some(t) = pattern_time_s
         {
             if t <= self.adaptive.window_s {
+                // The scale is 1 until it is estimated: this step's pattern is the unscaled one.
                 plan.scale_sums.0 += observed.force_norm_n;
-                plan.scale_sums.1 += self.modulator.pattern().at(t).0;
+                plan.scale_sums.1 += modulation.pattern_n;
             } else {
                 let [lo, hi] = self.adaptive.scale_range;
                 let (force, pattern) = plan.scale_sums;
@@ -555,14 +556,13 @@ impl Controller {
                 // (features that put the ground deeper than it is) would otherwise be dug
                 // to by a move nothing modulates (measured, learned wrong-terrain: 0.39 m
                 // deep at 60 kN before the plan began).
-                let tip = self.kinematics.forward(&r);
-                let near_start = self
-                    .plan
-                    .as_ref()
-                    .is_some_and(|p| tip.z_m < p.dmp.dims[1].start() + APPROACH_CONTACT_BAND_M);
-                let touched =
-                    near_start && estimate.valid && estimate.force_norm_n > self.contact_force_n;
-                if touched {
+                let contact = estimate.valid && estimate.force_norm_n > self.contact_force_n;
+                let tip = contact.then(|| self.kinematics.forward(&r)).filter(|tip| {
+                    self.plan
+                        .as_ref()
+                        .is_some_and(|p| tip.z_m < p.dmp.dims[1].start() + APPROACH_CONTACT_BAND_M)
+                });
+                if let Some(tip) = tip {
                     self.stage = None;
                     if let Some(plan) = self.plan.as_mut() {
                         plan.positioned = true;

@@ -28,21 +28,43 @@ pub fn imitate_plan(
     if !terrain_slope_rad.is_finite() {
         return Err(ControlError::Plan("terrain slope is not finite".into()));
     }
-    let mut dims = [DmpParameters::default(); 3];
-    for (d, dim) in dims.iter_mut().enumerate() {
+    let fit = |d: usize| {
         let ys: Vec<f64> = poses.iter().map(|p| p[d]).collect();
         let fitted = Dmp::imitate(times_s, &ys, dmp.basis, dmp.gains)
             .map_err(|e| ControlError::Plan(format!("imitating dimension {d}: {e}")))?;
         // Imitation fits the demonstration's own duration; the plan runs at the configured
         // τ (the normalised cycle).
-        let fitted = Dmp::from_parameters(
+        Dmp::from_parameters(
             fitted.start(),
             fitted.goal(),
             fitted.weights(),
             dmp.tau_s,
             dmp.gains,
         )
-        .map_err(|e| ControlError::Plan(format!("dimension {d}: {e}")))?;
+        .map_err(|e| ControlError::Plan(format!("dimension {d}: {e}")))
+    };
+    plan_message(
+        &[fit(0)?, fit(1)?, fit(2)?],
+        poses,
+        dmp,
+        terrain_slope_rad,
+        header,
+        cycle,
+    )
+}
+
+/// The plan message of three tip DMPs `[x, z, φ]` (at the configured τ) whose path is
+/// `poses`, against the working surface's `terrain_slope_rad`.
+pub fn plan_message(
+    dmps: &[Dmp; 3],
+    poses: &[[f64; 3]],
+    dmp: &DmpConfig,
+    terrain_slope_rad: f64,
+    header: Header,
+    cycle: u64,
+) -> Result<NominalPlan, ControlError> {
+    let mut dims = [DmpParameters::default(); 3];
+    for (d, (dim, fitted)) in dims.iter_mut().zip(dmps).enumerate() {
         *dim = DmpParameters {
             start: fitted.start(),
             goal: fitted.goal(),

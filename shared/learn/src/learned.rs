@@ -4,7 +4,7 @@
 //! the planner's path and the evaluation's.
 
 use exc_dmp::{Dmp, DmpConfig};
-use exc_messages::{DmpParameters, FixedVec, Header, NominalPlan, TerrainFeatures};
+use exc_messages::{Header, NominalPlan, TerrainFeatures};
 use exc_policy::{
     CycleParameters, DmpCard, Mlp, ModelCard, Normalisation, Policy, Surface, TrainSettings,
     TrainingCard, matrix,
@@ -77,17 +77,21 @@ pub fn path_of(
     surface: &Surface,
     dmp: &DmpConfig,
 ) -> Result<Vec<[f64; 3]>, LearnError> {
-    let dmps = dmps_of(params, surface, dmp)?;
+    Ok(rollout_of(&dmps_of(params, surface, dmp)?, dmp))
+}
+
+/// The path of three DMPs: (x, z, φ) every 50 ms over the cycle.
+fn rollout_of(dmps: &[Dmp; 3], dmp: &DmpConfig) -> Vec<[f64; 3]> {
     let step = NORMALISED_S / (PROFILE_SAMPLES - 1) as f64;
     // Integrated at 1 kHz (the controller's rate), kept every 50 ms.
     let every = (step / 1e-3).round() as usize;
     let rollouts: Vec<Vec<(f64, f64)>> = dmps.iter().map(|d| d.rollout(1e-3, dmp.tau_s)).collect();
-    Ok((0..PROFILE_SAMPLES)
+    (0..PROFILE_SAMPLES)
         .map(|k| {
             let i = (k * every).min(rollouts[0].len() - 1);
             [rollouts[0][i].1, rollouts[1][i].1, rollouts[2][i].1]
         })
-        .collect())
+        .collect()
 }
 
 /// The plan message of `params` on `surface` with the terrain's `slope_rad`.
@@ -100,27 +104,15 @@ pub fn plan_of(
     cycle: u64,
 ) -> Result<NominalPlan, LearnError> {
     let dmps = dmps_of(params, surface, dmp)?;
-    let path = path_of(params, surface, dmp)?;
-    let mut dims = [DmpParameters::default(); 3];
-    for (dim, d) in dims.iter_mut().zip(&dmps) {
-        *dim = DmpParameters {
-            start: d.start(),
-            goal: d.goal(),
-            weights: FixedVec::from_slice(d.weights())
-                .map_err(|e| LearnError::Input(format!("plan weights: {e}")))?,
-        };
-    }
-    Ok(NominalPlan {
+    exc_control::plan::plan_message(
+        &dmps,
+        &rollout_of(&dmps, dmp),
+        dmp,
+        slope_rad,
         header,
         cycle,
-        valid: true,
-        invalid_reason: exc_messages::Name::EMPTY,
-        tau_s: dmp.tau_s,
-        alpha_s: dmp.gains.alpha_s,
-        dims,
-        trajectory_slope_rad: exc_control::plan::trajectory_slope_rad(&path),
-        terrain_slope_rad: slope_rad,
-    })
+    )
+    .map_err(|e| LearnError::Input(format!("plan: {e}")))
 }
 
 /// RMS distance (m) between two tip paths' (x, z) positions.

@@ -160,7 +160,8 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
             return;
         }
         let machine_time = [&force_topic, &truth_topic, &cloud_topic, &controller_topic]
-            .contains(&&topic.to_owned());
+            .iter()
+            .any(|t| t.as_str() == topic);
         if !machine_time {
             return;
         }
