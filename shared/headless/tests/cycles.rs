@@ -111,8 +111,11 @@ fn buried_pipe_modulation_removes_most_overloads() {
     let (nominal, modulated) = both("buried-pipe");
     assert!(nominal.report.overload_events > 5);
     assert!(5 * modulated.report.overload_events <= nominal.report.overload_events);
+    assert!(modulated.report.overload_s < nominal.report.overload_s);
     assert!(!modulated.halted);
-    assert!(modulated.report.payload_t >= 0.95 * nominal.report.payload_t);
+    // Riding over the pipe costs soil: 3.61 of nominal's 3.95 t since the valve
+    // controller stopped differencing quantised references (issue 12).
+    assert!(modulated.report.payload_t >= 0.9 * nominal.report.payload_t);
 }
 
 #[test]

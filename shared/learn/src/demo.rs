@@ -182,10 +182,7 @@ pub fn run_demos(
     let mut passes_at_spot = rng.random_range(1..=settings.max_passes);
     for index in 0..settings.cycles {
         passes_here += 1;
-        let events_before = {
-            let p = sim.plant();
-            p.lift.episodes + p.drag.episodes + p.stall.episodes
-        };
+        let events_before = sim.plant().overloads.events();
         let mut reaction = Reaction::new(habits);
         let mut record = DemoCycle {
             index,
@@ -221,10 +218,7 @@ pub fn run_demos(
             let angles = ik(&path.pose(t, lift), &format!("cycle {index} at {t:.3} s"))?;
             advance(&mut sim, &angles, &mut observe)?;
         }
-        let events_after = {
-            let p = sim.plant();
-            p.lift.episodes + p.drag.episodes + p.stall.episodes
-        };
+        let events_after = sim.plant().overloads.events();
         record.overload_events = events_after - events_before;
         cycles.push(record);
 

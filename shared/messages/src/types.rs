@@ -655,12 +655,26 @@ pub struct SimGroundTruth {
     pub dumped_soil_kg: f64,
     /// Height of the terrain under the tip now (m, machine frame): the ground as dug.
     pub ground_z_m: f64,
-    /// Tipping moment lifts the base.
+    /// A lift episode is on: the tipping moment reached what the machine's weight holds,
+    /// and has not yet fallen below 90 % of it (DESIGN §8 hysteresis).
     pub base_lifted: bool,
-    /// Horizontal force beyond ground friction drags the base.
+    /// A drag episode is on: the horizontal force reached track friction (same hysteresis).
     pub base_dragged: bool,
-    /// A cylinder at relief pressure and not moving `[boom, arm, bucket]`.
+    /// A cylinder at relief pressure and not moving `[boom, arm, bucket]`, this step.
     pub cylinder_stalled: [bool; 3],
+    /// A relief-stall episode is on: a cylinder stalled, and its force has not yet fallen
+    /// below 90 % of relief.
+    #[serde(default)]
+    pub relief_stalled: bool,
+    /// Tipping moment over the holding moment (1 = at the tipping limit).
+    #[serde(default)]
+    pub lift_ratio: f64,
+    /// Horizontal tip force over track friction (1 = at the sliding limit).
+    #[serde(default)]
+    pub drag_ratio: f64,
+    /// Largest cylinder force over its relief force (1 = at relief).
+    #[serde(default)]
+    pub stall_ratio: f64,
 }
 
 /// Maximum channels a [`RecorderStatus`] reports.

@@ -56,6 +56,9 @@ pub struct ArmStep {
     pub stalled: [bool; 3],
     /// Cylinders at relief (moving or not).
     pub saturated: [bool; 3],
+    /// Cylinder force over the relief force in its direction (1 at relief; 0 at an end
+    /// stop, where relief is the stop working, not a load).
+    pub relief_ratio: [f64; 3],
 }
 
 /// The arm's state and its hydraulics.
@@ -223,6 +226,15 @@ impl HydraulicArm {
             // open; that is the stop working, not a stall against the load.
             let at_stop = next[j] <= limits.min_rad[j] || next[j] >= limits.max_rad[j];
             out.stalled[j] = out.saturated[j] && speed < self.servo.stall_speed_m_s && !at_stop;
+            let (min_n, max_n) = cylinders
+                .cylinder(Joint::ALL[j])
+                .force_limits_n(self.relief_pressure_pa);
+            let force = out.cylinder_force_n[j];
+            out.relief_ratio[j] = match (at_stop, force >= 0.0) {
+                (true, _) => 0.0,
+                (false, true) => force / max_n,
+                (false, false) => force / min_n,
+            };
         }
         self.theta = next;
         self.theta_dot = next_rate;

@@ -40,6 +40,14 @@ pub struct CycleReport {
     pub drag_events: u32,
     /// Relief-stall episodes.
     pub stall_events: u32,
+    /// Time with any overload on (lift, drag or stall), s.
+    pub overload_s: f64,
+    /// Time the base was lifting, s.
+    pub lift_s: f64,
+    /// Time the base was dragged, s.
+    pub drag_s: f64,
+    /// Time a cylinder was stalled at relief, s.
+    pub stall_s: f64,
     /// Deepest point of the tip below the original surface.
     pub max_depth_m: f64,
     /// |soil taken from the terrain − payload − spill| relative to the soil moved.
@@ -207,10 +215,15 @@ impl CycleMeter {
         report.payload_t = payload_kg / 1000.0;
         report.fill_ratio = payload_kg / rated_load_kg;
         report.cycle_s = cycle_s;
-        report.lift_events = plant.lift.episodes;
-        report.drag_events = plant.drag.episodes;
-        report.stall_events = plant.stall.episodes;
-        report.overload_events = report.lift_events + report.drag_events + report.stall_events;
+        let o = &plant.overloads;
+        report.lift_events = o.lift.episodes;
+        report.drag_events = o.drag.episodes;
+        report.stall_events = o.stall.episodes;
+        report.overload_events = o.events();
+        report.overload_s = o.any.seconds;
+        report.lift_s = o.lift.seconds;
+        report.drag_s = o.drag.seconds;
+        report.stall_s = o.stall.seconds;
         let ledger = plant.ledger();
         let moved_kg = (self.volume_before_m3 - plant.terrain().volume_m3(self.datum_m))
             * sim.soil_density_kg_per_m3();

@@ -32,6 +32,15 @@ pub const LIDAR_PERIOD_STEPS: u64 = 100;
 /// J1939 ECUs use; 50 ms at 1 kHz).
 pub const COMMAND_TIMEOUT_STEPS: u64 = 50;
 
+/// Time constant of the valve controller's reference-rate filter, s (estimate: about the
+/// valves' own 30 ms response, `ServoParams::response_s`). The machine's valve controller
+/// takes joint-angle references from the bus, quantised to 1e-4 rad (config/excavator.dbc);
+/// differencing them step by step gives 0.1 rad/s per count at 1 kHz — a slow boom ramp of
+/// 0.015 rad/s then arrives as one 0.1 rad/s spike every ≈ 7 ms, which drove the cylinders
+/// to relief and back every few milliseconds. Low-passed at 30 ms the same ramp's
+/// feed-forward ripples by ≈ ±0.002 rad/s.
+pub const REFERENCE_RATE_FILTER_S: f64 = 0.03;
+
 /// Everything a simulator is built from.
 #[derive(Debug, Clone)]
 pub struct SimConfig {
@@ -112,6 +121,10 @@ pub struct Simulator {
     dbc: Dbc,
     step: u64,
     reference: Vector3<f64>,
+    /// The reference's rate as the last two commands give it (rad/s, unfiltered).
+    command_rate: Vector3<f64>,
+    /// The feed-forward the valves follow: `command_rate` low-passed at
+    /// [`REFERENCE_RATE_FILTER_S`].
     rate: Vector3<f64>,
     enabled: bool,
     /// The step of the last accepted actuator command.
@@ -154,6 +167,7 @@ impl Simulator {
             dbc: config.dbc,
             step: 0,
             reference: config.start,
+            command_rate: Vector3::zeros(),
             rate: Vector3::zeros(),
             enabled: false,
             last_command_step: 0,
@@ -241,20 +255,22 @@ impl Simulator {
                 continue;
             };
             accepted += 1;
+            // Over the steps since the last command (a late command after a gap is not a
+            // burst of speed).
+            let elapsed_s = self.step.saturating_sub(self.last_command_step).max(1) as f64 * STEP_S;
             self.last_command_step = self.step;
             if excavator::is_enabled(enable) {
                 let next = Vector3::new(a, b, c);
-                self.rate = if self.enabled {
-                    (next - self.reference) / STEP_S
+                if self.enabled {
+                    self.command_rate = (next - self.reference) / elapsed_s;
                 } else {
-                    Vector3::zeros()
-                };
+                    self.command_rate = Vector3::zeros();
+                    self.rate = Vector3::zeros();
+                }
                 self.reference = next;
                 self.enabled = true;
             } else {
-                self.enabled = false;
-                self.reference = self.plant.truth().theta;
-                self.rate = Vector3::zeros();
+                self.hold();
             }
         }
         accepted
@@ -266,20 +282,25 @@ impl Simulator {
         // master went quiet: it holds where the arm is.
         if self.enabled && self.step.saturating_sub(self.last_command_step) > COMMAND_TIMEOUT_STEPS
         {
-            self.enabled = false;
-            self.reference = self.plant.truth().theta;
-            self.rate = Vector3::zeros();
+            self.hold();
             self.command_timeouts += 1;
         }
-        let (reference, rate) = if self.enabled {
-            (self.reference, self.rate)
-        } else {
-            (self.reference, Vector3::zeros())
-        };
-        self.plant.step(&reference, &rate, STEP_S)?;
+        if self.enabled {
+            let alpha = 1.0 - (-STEP_S / REFERENCE_RATE_FILTER_S).exp();
+            self.rate += (self.command_rate - self.rate) * alpha;
+        }
+        self.plant.step(&self.reference, &self.rate, STEP_S)?;
         self.step += 1;
         self.last = self.observe()?;
         Ok(&self.last)
+    }
+
+    /// Stops following: the valves hold the arm where it is.
+    fn hold(&mut self) {
+        self.enabled = false;
+        self.reference = self.plant.truth().theta;
+        self.command_rate = Vector3::zeros();
+        self.rate = Vector3::zeros();
     }
 
     /// The scenario's injected faults (`faults.*`), on this step's sensor frames.
@@ -377,6 +398,10 @@ impl Simulator {
             base_lifted: truth.base_lifted,
             base_dragged: truth.base_dragged,
             cylinder_stalled: arm.stalled,
+            relief_stalled: truth.relief_stalled,
+            lift_ratio: truth.lift_ratio,
+            drag_ratio: truth.drag_ratio,
+            stall_ratio: truth.stall_ratio,
         };
         let cloud = if self.lidar_on && self.step.is_multiple_of(LIDAR_PERIOD_STEPS) {
             let (pose, points) = scan(
@@ -395,5 +420,84 @@ impl Simulator {
             truth: ground,
             cloud,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::open_loop::command_frame;
+
+    fn free_air_sim() -> Simulator {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let mut config = SimConfig::load(&dir, "flat-clay", &[]).unwrap();
+        // Boom raised, arm and bucket half way: the bucket 2 m clear of the ground.
+        config.start = Vector3::new(0.5, -1.2, -1.6);
+        let mut sim = Simulator::new(config).unwrap();
+        sim.set_lidar(false);
+        let tip = sim.plant().truth().tip;
+        assert!(tip.y > sim.plant().terrain().height_at_m(tip.x) + 1.0);
+        sim
+    }
+
+    /// Steps `sim` through `references` (one command frame per step); returns the largest
+    /// relief utilisation, the steps at relief and the largest boom-force change in a step.
+    fn drive(
+        sim: &mut Simulator,
+        references: impl Iterator<Item = Vector3<f64>>,
+    ) -> (f64, usize, f64) {
+        let dbc = sim.dbc.clone();
+        let (mut worst, mut at_relief, mut jump) = (0.0f64, 0usize, 0.0f64);
+        let mut last_force = sim.plant().truth().arm.cylinder_force_n[0];
+        for (k, reference) in references.enumerate() {
+            let mut batch = CanFrameBatch::default();
+            batch
+                .frames
+                .push(command_frame(&dbc, &reference, k).unwrap())
+                .unwrap();
+            sim.apply_commands(&batch);
+            sim.step().unwrap();
+            let arm = sim.plant().truth().arm;
+            // The first 0.2 s take up the gravity load from rest.
+            if k > 200 {
+                worst = worst.max(arm.relief_ratio.iter().fold(0.0, |a, r| a.max(*r)));
+                at_relief += usize::from(arm.saturated.iter().any(|s| *s));
+                jump = jump.max((arm.cylinder_force_n[0] - last_force).abs());
+            }
+            last_force = arm.cylinder_force_n[0];
+        }
+        (worst, at_relief, jump)
+    }
+
+    #[test]
+    fn a_slow_boom_ramp_in_free_air_never_reaches_relief() {
+        // 0.015 rad/s is one 1e-4 rad count of the DBC every ≈ 7 ms: differenced per
+        // millisecond it was a 0.1 rad/s spike each count (boom force −90 kN ↔ 1.1 MN).
+        let mut sim = free_air_sim();
+        let start = sim.plant().truth().theta;
+        let ramp = (0..3000).map(|k| start + Vector3::new(0.015 * k as f64 * STEP_S, 0.0, 0.0));
+        let (worst, at_relief, jump) = drive(&mut sim, ramp);
+        assert_eq!(at_relief, 0, "steps at relief");
+        assert!(worst < 0.5, "largest relief utilisation {worst:.2}");
+        assert!(
+            jump < 50e3,
+            "boom force changed by {:.0} kN in one step",
+            jump / 1e3
+        );
+        let moved = sim.plant().truth().theta[0] - start[0];
+        assert!(
+            (moved - 0.045).abs() < 0.01,
+            "the boom followed: {moved:.3} rad"
+        );
+    }
+
+    #[test]
+    fn a_held_reference_is_held_without_relief() {
+        let mut sim = free_air_sim();
+        let start = sim.plant().truth().theta;
+        let (worst, at_relief, jump) = drive(&mut sim, std::iter::repeat_n(start, 2000));
+        assert_eq!(at_relief, 0);
+        assert!(worst < 0.5, "{worst:.2}");
+        assert!(jump < 20e3, "{:.0} kN", jump / 1e3);
     }
 }

@@ -57,31 +57,76 @@ pub const TRACK_FRICTION: f64 = 0.55;
 /// [`PlantTruth::external_force_n`] (estimate: above the arm's motion, below the servo's
 /// step-to-step chatter).
 pub const CARRIED_ACCELERATION_HZ: f64 = 50.0;
-/// An overload condition must last this long to count as an episode (debounce; estimate).
-pub const EVENT_MIN_S: f64 = 0.02;
+/// An overload releases when its utilisation falls below this fraction of its limit
+/// (DESIGN §8: episodes "on at the limit, off below 90 %"), so a load that hovers at the
+/// limit is one episode, not one per millisecond.
+pub const OVERLOAD_RELEASE: f64 = 0.9;
 
-/// An overload condition counted in episodes (rising edges that last [`EVENT_MIN_S`]).
+/// One kind of overload (lift, drag or relief stall) counted as episodes with
+/// hysteresis and as time: on when `engage` holds, off once `hold` no longer does.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct EpisodeCounter {
-    active_s: f64,
-    counted: bool,
-    /// Episodes so far.
+pub struct OverloadEpisodes {
+    /// The overload is on now.
+    pub on: bool,
+    /// Episodes so far (each switch on).
     pub episodes: u32,
+    /// Time spent on, s.
+    pub seconds: f64,
 }
 
-impl EpisodeCounter {
-    /// Takes one step of `dt_s` with the condition on or off.
-    pub fn update(&mut self, condition: bool, dt_s: f64) {
-        if condition {
-            self.active_s += dt_s;
-            if !self.counted && self.active_s >= EVENT_MIN_S {
-                self.counted = true;
-                self.episodes += 1;
-            }
-        } else {
-            self.active_s = 0.0;
-            self.counted = false;
+impl OverloadEpisodes {
+    /// Takes one step of `dt_s`: switches on when `engage` (the limit reached), stays on
+    /// while `hold` (above [`OVERLOAD_RELEASE`] of it). Returns whether it is on.
+    pub fn update(&mut self, engage: bool, hold: bool, dt_s: f64) -> bool {
+        if !self.on && engage {
+            self.on = true;
+            self.episodes += 1;
+        } else if self.on && !hold {
+            self.on = false;
         }
+        if self.on {
+            self.seconds += dt_s;
+        }
+        self.on
+    }
+
+    /// Follows a state already decided elsewhere (the plant's, read from its truth).
+    pub fn follow(&mut self, on: bool, dt_s: f64) -> bool {
+        self.update(on, on, dt_s)
+    }
+
+    /// The same for a utilisation (1 = at the limit).
+    pub fn update_ratio(&mut self, ratio: f64, dt_s: f64) -> bool {
+        self.update(ratio >= 1.0, ratio >= OVERLOAD_RELEASE, dt_s)
+    }
+}
+
+/// The overloads of DESIGN §8 and §9: base lift, base drag and relief stall, and the time
+/// any of them is on.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Overloads {
+    /// The base tips (pitches off the ground about a track end).
+    pub lift: OverloadEpisodes,
+    /// The base slides (horizontal force beyond track friction).
+    pub drag: OverloadEpisodes,
+    /// A cylinder stalls at relief pressure.
+    pub stall: OverloadEpisodes,
+    /// Any of the three (its `seconds` is `overload_s`).
+    pub any: OverloadEpisodes,
+}
+
+impl Overloads {
+    /// Lift + drag + stall episodes (`overload_events`).
+    pub fn events(&self) -> u32 {
+        self.lift.episodes + self.drag.episodes + self.stall.episodes
+    }
+
+    /// Takes the three states decided this step (lift, drag, stall) and keeps the union.
+    pub fn follow(&mut self, [lift, drag, stall]: [bool; 3], dt_s: f64) {
+        self.lift.follow(lift, dt_s);
+        self.drag.follow(drag, dt_s);
+        self.stall.follow(stall, dt_s);
+        self.any.follow(lift || drag || stall, dt_s);
     }
 }
 
@@ -114,10 +159,20 @@ pub struct PlantTruth {
     pub dumped_soil_kg: f64,
     /// Cut depth below the current surface at the tip (0 above ground).
     pub cut_depth_m: f64,
-    /// The base lifts (tipping moment beyond what its weight holds).
+    /// Tipping moment over the moment the machine's weight holds it with (the larger of
+    /// forward and backward; 1 = at the tipping limit).
+    pub lift_ratio: f64,
+    /// Horizontal force over what track friction holds (1 = at the sliding limit).
+    pub drag_ratio: f64,
+    /// The largest cylinder force over its relief force (1 = at relief; 0 at an end stop).
+    pub stall_ratio: f64,
+    /// A lift episode is on (at the limit, until below [`OVERLOAD_RELEASE`] of it).
     pub base_lifted: bool,
-    /// The base slides (horizontal force beyond track friction).
+    /// A drag episode is on.
     pub base_dragged: bool,
+    /// A relief-stall episode is on (a cylinder stalled, until below
+    /// [`OVERLOAD_RELEASE`] of relief).
+    pub relief_stalled: bool,
 }
 
 /// Soil bookkeeping of the cycle (bank mass, kg).
@@ -161,12 +216,8 @@ pub struct Plant {
     step_s: f64,
     obstacle_entry: Option<(Point2<f64>, Vector2<f64>)>,
     ledger: SoilLedger,
-    /// Lift episodes.
-    pub lift: EpisodeCounter,
-    /// Drag episodes.
-    pub drag: EpisodeCounter,
-    /// Relief-stall episodes (any cylinder).
-    pub stall: EpisodeCounter,
+    /// Lift, drag and relief-stall episodes and time since the start.
+    pub overloads: Overloads,
     truth: PlantTruth,
 }
 
@@ -214,9 +265,7 @@ impl Plant {
             step_s: 1e-3,
             obstacle_entry: None,
             ledger: SoilLedger::default(),
-            lift: EpisodeCounter::default(),
-            drag: EpisodeCounter::default(),
-            stall: EpisodeCounter::default(),
+            overloads: Overloads::default(),
             truth: PlantTruth {
                 theta,
                 tip: Vector3::new(tip.x_m, tip.z_m, tip.phi_rad),
@@ -536,16 +585,23 @@ impl Plant {
 
         // The base: the tip force reaches it through the arm.
         let normal_n = self.weight_n - force.y;
-        let dragged = force.x.abs() > TRACK_FRICTION * normal_n.max(0.0);
         let height = tip.y - self.ground_z_m;
         let forward_moment = (tip.x - self.front_idler_x_m) * (-force.y) + height * force.x;
         let forward_hold = self.weight_n * (self.front_idler_x_m - self.base_com_x_m);
         let backward_moment = (tip.x - self.rear_pivot_x_m) * force.y - height * force.x;
         let backward_hold = self.weight_n * (self.base_com_x_m - self.rear_pivot_x_m);
-        let lifted = forward_moment > forward_hold || backward_moment > backward_hold;
-        self.lift.update(lifted, dt_s);
-        self.drag.update(dragged, dt_s);
-        self.stall.update(arm_step.stalled.iter().any(|s| *s), dt_s);
+        let lift_ratio = (forward_moment / forward_hold).max(backward_moment / backward_hold);
+        let drag_ratio = force.x.abs() / (TRACK_FRICTION * normal_n.max(1.0));
+        let stall_ratio = arm_step.relief_ratio.iter().fold(0.0f64, |a, r| a.max(*r));
+        let o = &mut self.overloads;
+        let lifted = o.lift.update_ratio(lift_ratio, dt_s);
+        let dragged = o.drag.update_ratio(drag_ratio, dt_s);
+        let stalled = o.stall.update(
+            arm_step.stalled.iter().any(|s| *s),
+            stall_ratio >= OVERLOAD_RELEASE,
+            dt_s,
+        );
+        o.any.follow(lifted || dragged || stalled, dt_s);
 
         self.time_s += dt_s;
         self.truth = PlantTruth {
@@ -560,8 +616,12 @@ impl Plant {
             spilled_soil_kg: self.ledger.returned_kg,
             dumped_soil_kg: self.ledger.dumped_kg,
             cut_depth_m: depth,
+            lift_ratio,
+            drag_ratio,
+            stall_ratio,
             base_lifted: lifted,
             base_dragged: dragged,
+            relief_stalled: stalled,
         };
         Ok(&self.truth)
     }
@@ -574,6 +634,29 @@ mod tests {
     use crate::terrain::TerrainGrid;
     use exc_model::TipPose;
     use std::path::Path;
+
+    #[test]
+    fn an_overload_hovering_at_its_limit_is_one_episode_and_its_time_counts() {
+        let mut o = OverloadEpisodes::default();
+        // Up to the limit, then hovering between 92 % and 101 % for 100 steps, then gone.
+        o.update_ratio(0.5, 1e-3);
+        for k in 0..100 {
+            o.update_ratio(if k % 2 == 0 { 1.01 } else { 0.92 }, 1e-3);
+        }
+        o.update_ratio(0.89, 1e-3);
+        assert_eq!(o.episodes, 1);
+        assert!((o.seconds - 0.1).abs() < 1e-9, "{}", o.seconds);
+        assert!(!o.on);
+        o.update_ratio(1.0, 1e-3);
+        assert_eq!(o.episodes, 2, "at the limit again: a new episode");
+        let mut all = Overloads::default();
+        all.follow([true, true, false], 1e-3);
+        all.follow([false, true, false], 1e-3);
+        all.follow([false, false, true], 1e-3);
+        assert_eq!(all.events(), 3);
+        assert!((all.any.seconds - 3e-3).abs() < 1e-12, "the union's time");
+        assert_eq!(all.any.episodes, 1);
+    }
 
     fn config(name: &str) -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))

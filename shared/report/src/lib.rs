@@ -83,6 +83,15 @@ pub struct Event {
     pub text: String,
 }
 
+/// The overload episode states of a truth sample (older logs have no `relief_stalled`).
+#[derive(serde::Deserialize)]
+struct OverloadFlags {
+    base_lifted: bool,
+    base_dragged: bool,
+    #[serde(default)]
+    relief_stalled: bool,
+}
+
 /// One digging cycle as the log shows it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CycleRow {
@@ -98,6 +107,9 @@ pub struct CycleRow {
     pub peak_estimate_n: Option<f64>,
     /// Largest true external load (N; needs the truth).
     pub peak_true_n: Option<f64>,
+    /// Lift, drag and stall episodes that began in the cycle, and the time any overload
+    /// was on in it (s; both need the truth).
+    pub overloads: Option<([u32; 3], f64)>,
 }
 
 /// A terrain profile: the scan's time (s since the log's start) and its (x, z) cells.
@@ -118,6 +130,9 @@ pub struct Analysis {
     pub force: Vec<ForcePoint>,
     /// The plant's truth, when the log has it.
     pub truth: Vec<TruthPoint>,
+    /// Every change of the plant's overload episodes (lift, drag, stall), from every truth
+    /// sample (not thinned): when, and the new state.
+    pub overload_changes: Vec<(f64, [bool; 3])>,
     /// Terrain profile of the first and the last LiDAR scan.
     pub profiles: Option<(Profile, Profile)>,
     /// Controller status changes: (t, cycle, phase).
@@ -182,6 +197,16 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
                 });
             }
         } else if topic == truth_topic {
+            // Overload episodes are judged on every sample; the rest is thinned.
+            if let Ok(o) = serde_json::from_slice::<OverloadFlags>(data) {
+                let state = [o.base_lifted, o.base_dragged, o.relief_stalled];
+                if a.overload_changes
+                    .last()
+                    .map_or(state != [false; 3], |c| c.1 != state)
+                {
+                    a.overload_changes.push((t_s, state));
+                }
+            }
             if last_truth == Some(bin(log_time)) {
                 return;
             }
@@ -331,9 +356,37 @@ impl Analysis {
                         .map(|p| p.estimate_n)
                         .reduce(f64::max),
                     peak_true_n: has_truth.then(|| max(&|p| p.force_n)),
+                    overloads: has_truth.then(|| self.overloads_in(from, to)),
                 }
             })
             .collect()
+    }
+
+    /// Episodes that began in `from..=to` (per kind) and the time any overload was on.
+    fn overloads_in(&self, from: f64, to: f64) -> ([u32; 3], f64) {
+        let mut episodes = [0u32; 3];
+        let mut on_s = 0.0;
+        let mut state = [false; 3];
+        let mut since = from;
+        for &(t, next) in &self.overload_changes {
+            if t > to {
+                break;
+            }
+            if t >= from {
+                for k in 0..3 {
+                    episodes[k] += u32::from(next[k] && !state[k]);
+                }
+                if state.iter().any(|s| *s) {
+                    on_s += t - since;
+                }
+                since = t;
+            }
+            state = next;
+        }
+        if state.iter().any(|s| *s) {
+            on_s += to - since.max(from);
+        }
+        (episodes, on_s)
     }
 
     /// Without controller status (an operator's log, `exc sim`): a cycle ends where a
@@ -725,17 +778,23 @@ pub fn render(a: &Analysis, title: &str) -> Result<Report, ReportError> {
     if a.truth.is_empty() {
         md.push_str("No plant truth in this log (a real machine's): the true force, the tip path and the payload are not shown.\n\n");
     }
-    md.push_str("| cycle | from s | to s | most in bucket t | to the truck t | peak estimate kN | peak true load kN |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("| cycle | from s | to s | most in bucket t | to the truck t | peak estimate kN | peak true load kN | overloads (lift/drag/stall) | overload s |\n|---|---|---|---|---|---|---|---|---|\n");
     for c in &cycles {
         md.push_str(&format!(
-            "| {} | {:.2} | {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} |\n",
             c.cycle,
             c.span_s.0,
             c.span_s.1,
             c.max_bucket_t.map_or("–".to_owned(), |t| format!("{t:.2}")),
             c.dumped_t.map_or("–".to_owned(), |t| format!("{t:.2}")),
             kn_or_dash(c.peak_estimate_n),
-            kn_or_dash(c.peak_true_n)
+            kn_or_dash(c.peak_true_n),
+            c.overloads.map_or("–".to_owned(), |([l, d, s], _)| format!(
+                "{} ({l}/{d}/{s})",
+                l + d + s
+            )),
+            c.overloads
+                .map_or("–".to_owned(), |(_, seconds)| format!("{seconds:.2}")),
         ));
     }
     let has_estimate = a.force.iter().any(|p| p.estimate_n.is_finite());

@@ -99,6 +99,11 @@ struct Row {
     lift_events: u32,
     drag_events: u32,
     stall_events: u32,
+    /// Time in overload per run (any kind, and lift / drag / stall), s.
+    overload_s_mean: f64,
+    lift_s_mean: f64,
+    drag_s_mean: f64,
+    stall_s_mean: f64,
     /// Runs the supervisor halted (or, in monitor mode, would have).
     halted_count: usize,
     force_rmse_n_mean: Option<f64>,
@@ -263,6 +268,10 @@ fn row(scenario: &str, mode: &'static str, runs: &[Run]) -> Row {
         lift_events: ok.iter().map(|r| r.report.lift_events).sum(),
         drag_events: ok.iter().map(|r| r.report.drag_events).sum(),
         stall_events: ok.iter().map(|r| r.report.stall_events).sum(),
+        overload_s_mean: mean(ok.iter().map(|r| r.report.overload_s)).0,
+        lift_s_mean: mean(ok.iter().map(|r| r.report.lift_s)).0,
+        drag_s_mean: mean(ok.iter().map(|r| r.report.drag_s)).0,
+        stall_s_mean: mean(ok.iter().map(|r| r.report.stall_s)).0,
         halted_count: ok.iter().filter(|r| r.halted).count(),
         force_rmse_n_mean: (!rmse.is_empty()).then(|| mean(rmse.into_iter()).0),
         observer_rmse_n_mean: mean(ok.iter().map(|r| r.observer_rmse_n)).0,
@@ -378,16 +387,16 @@ fn failures(rows: &[&Row]) -> String {
 
 fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
     println!(
-        "| scenario | mode | payload t | thesis t | fill % | peak force kN (max) | overloads (lift/drag/stall) | halts | pattern scale | force vs pattern kN | observer kN |"
+        "| scenario | mode | payload t | thesis t | fill % | peak force kN (max) | overloads (lift/drag/stall) | overload s (lift/drag/stall) | halts | pattern scale | force vs pattern kN | observer kN |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let thesis = r
             .thesis_payload_t
             .map_or("-".to_owned(), |t| format!("{t:.3}"));
         if r.failed == r.runs {
             println!(
-                "| {} | {} | no result: {} | {thesis} | | | | | | | |",
+                "| {} | {} | no result: {} | {thesis} | | | | | | | | |",
                 r.scenario,
                 r.mode,
                 r.failure.as_deref().unwrap_or("-")
@@ -400,7 +409,7 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
             String::new()
         };
         println!(
-            "| {} | {} | {:.2} ± {:.2}{failed} | {thesis} | {:.0} | {:.0} ({:.0}) | {} ({}/{}/{}) | {} | {:.2} | {} | {:.1} |",
+            "| {} | {} | {:.2} ± {:.2}{failed} | {thesis} | {:.0} | {:.0} ({:.0}) | {} ({}/{}/{}) | {:.2} ({:.2}/{:.2}/{:.2}) | {} | {:.2} | {} | {:.1} |",
             r.scenario,
             r.mode,
             r.payload_t_mean,
@@ -412,6 +421,10 @@ fn print_table(rows: &[Row], acceptance: &[Acceptance]) {
             r.lift_events,
             r.drag_events,
             r.stall_events,
+            r.overload_s_mean,
+            r.lift_s_mean,
+            r.drag_s_mean,
+            r.stall_s_mean,
             r.halted_count,
             r.pattern_scale_mean,
             r.force_rmse_n_mean
@@ -451,6 +464,10 @@ mod tests {
             lift_events: 0,
             drag_events: events,
             stall_events: 0,
+            overload_s_mean: 0.0,
+            lift_s_mean: 0.0,
+            drag_s_mean: 0.0,
+            stall_s_mean: 0.0,
             halted_count: 0,
             force_rmse_n_mean: None,
             observer_rmse_n_mean: 0.0,

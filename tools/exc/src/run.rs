@@ -317,6 +317,7 @@ impl Report<'_> {
     /// One cycle's line (JSON: the fields of `exc sim` plus `cycle`, DESIGN §14).
     fn cycle(&self, c: &CycleNumbers, halt: Option<&(HaltReason, String)>) {
         let [lift, drag, stall] = c.episodes;
+        let [lift_s, drag_s, stall_s] = c.overload_kind_s;
         let reason = halt
             .filter(|(r, _)| *r != HaltReason::None)
             .map(|(r, _)| exc_supervisor::reason_name(*r));
@@ -338,6 +339,11 @@ impl Report<'_> {
                     "lift_events": lift,
                     "drag_events": drag,
                     "stall_events": stall,
+                    "overload_s": c.overload_s,
+                    "lift_s": lift_s,
+                    "drag_s": drag_s,
+                    "stall_s": stall_s,
+                    "in_band": (1.2..=1.5).contains(&(c.payload_kg / self.rated_kg)),
                     "halted": reason.is_some(),
                     "halt_reason": reason,
                     "force_rmse_n": c.force_rmse_n,
@@ -350,8 +356,8 @@ impl Report<'_> {
         } else {
             println!(
                 "cycle {} ({}, {}): payload {:.2} t ({:.0} % of rated) at {:.2} s, {:.2} t to \
-                 the truck, cycle {:.1} s, peak force {:.0} kN, overloads {} (lift {lift}, \
-                 drag {drag}, stall {stall}), trench {:.2} m deep{}",
+                 the truck, cycle {:.1} s, peak force {:.0} kN, overloads {} in {:.2} s \
+                 (lift {lift}/{lift_s:.2} s, drag {drag}/{drag_s:.2} s, stall {stall}/{stall_s:.2} s), trench {:.2} m deep{}",
                 c.cycle,
                 self.scenario,
                 self.clock,
@@ -362,6 +368,7 @@ impl Report<'_> {
                 c.total_cycle_s,
                 c.peak_force_n / 1e3,
                 lift + drag + stall,
+                c.overload_s,
                 c.max_depth_m,
                 match halt {
                     Some((HaltReason::None, why)) => format!(", {why}"),

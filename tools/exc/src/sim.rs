@@ -298,6 +298,11 @@ fn print_report(
         "lift_events": r.lift_events,
         "drag_events": r.drag_events,
         "stall_events": r.stall_events,
+        "overload_s": r.overload_s,
+        "lift_s": r.lift_s,
+        "drag_s": r.drag_s,
+        "stall_s": r.stall_s,
+        "in_band": (1.2..=1.5).contains(&r.fill_ratio),
         "halted": result.halted,
         "halt_reason": result.halt_reason,
         "force_rmse_n": result.force_rmse_n,
@@ -322,7 +327,8 @@ fn print_report(
     } else {
         println!(
             "{} {}: payload {:.2} t ({:.0} % of rated), cycle {:.2} s, peak force {:.0} kN, \
-             max depth {:.2} m, overloads {} (lift {}, drag {}, stall {}), {}, \
+             max depth {:.2} m, overloads {} in {:.2} s (lift {}/{:.2} s, drag {}/{:.2} s, \
+             stall {}/{:.2} s), {}, \
              force vs pattern {} kN rms, observer {:.1} kN rms, {:.0} ms",
             scenario.name,
             mode.name(),
@@ -332,9 +338,13 @@ fn print_report(
             r.peak_force_n / 1e3,
             r.max_depth_m,
             r.overload_events,
+            r.overload_s,
             r.lift_events,
+            r.lift_s,
             r.drag_events,
+            r.drag_s,
             r.stall_events,
+            r.stall_s,
             match result.halt_reason {
                 Some(reason) => format!("halt: {reason}"),
                 None => "no halt".to_owned(),

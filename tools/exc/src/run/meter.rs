@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 
 use exc_messages::{ControllerStatus, CyclePhase, ForceEstimate, SimGroundTruth};
 use exc_plant::scenario::TerrainSpec;
-use exc_plant::world::EpisodeCounter;
+use exc_plant::world::Overloads;
 
 /// Height above the ground at which the payload is weighed (DESIGN §9).
 const WEIGH_HEIGHT_M: f64 = 0.5;
@@ -41,6 +41,10 @@ pub struct CycleNumbers {
     pub max_depth_m: f64,
     /// Lift, drag and stall episodes.
     pub episodes: [u32; 3],
+    /// Time in lift, drag and stall, s.
+    pub overload_kind_s: [f64; 3],
+    /// Time with any overload on, s.
+    pub overload_s: f64,
     /// RMS of the estimate minus the pattern where the pattern is defined (N).
     pub force_rmse_n: Option<f64>,
     /// RMS of the estimate minus the true external force (N).
@@ -64,7 +68,7 @@ struct Current {
     weighed_stamp_ns: Option<u64>,
     peak_force_n: f64,
     max_depth_m: f64,
-    episodes: [EpisodeCounter; 3],
+    overloads: Overloads,
     last_step: u64,
     soil_kg: f64,
     dumped_kg: f64,
@@ -87,7 +91,7 @@ impl Current {
             weighed_stamp_ns: None,
             peak_force_n: 0.0,
             max_depth_m: 0.0,
-            episodes: Default::default(),
+            overloads: Overloads::default(),
             last_step: start_step,
             soil_kg: 0.0,
             dumped_kg: start_dumped_kg,
@@ -112,6 +116,7 @@ impl Current {
         let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
         let seconds = |step: u64| step.saturating_sub(self.start_step) as f64 * 1e-3;
         let (payload_kg, weighed_step) = self.weighed.unwrap_or((self.soil_kg, self.last_step));
+        let o = &self.overloads;
         CycleNumbers {
             cycle: self.number,
             payload_kg,
@@ -121,7 +126,9 @@ impl Current {
             dumped_kg: self.dumped_kg - self.start_dumped_kg,
             peak_force_n: self.peak_force_n,
             max_depth_m: self.max_depth_m,
-            episodes: self.episodes.map(|e| e.episodes),
+            episodes: [o.lift, o.drag, o.stall].map(|e| e.episodes),
+            overload_kind_s: [o.lift, o.drag, o.stall].map(|e| e.seconds),
+            overload_s: o.any.seconds,
             force_rmse_n: rms(self.pattern_sq),
             observer_rmse_n: rms(self.observer_sq),
             finished,
@@ -223,14 +230,9 @@ impl RunMeter {
         c.engaged |= force > 0.0;
         let original = self.terrain.ground_z_at_m(t.tip.x_m);
         c.max_depth_m = c.max_depth_m.max(original - t.tip.z_m);
-        let stalled = t.cylinder_stalled.iter().any(|s| *s);
-        for (edge, on) in c
-            .episodes
-            .iter_mut()
-            .zip([t.base_lifted, t.base_dragged, stalled])
-        {
-            edge.update(on, dt_s);
-        }
+        // The plant decides each episode (with its hysteresis); a cycle counts them.
+        c.overloads
+            .follow([t.base_lifted, t.base_dragged, t.relief_stalled], dt_s);
         if c.weighed.is_none() {
             let high = c.engaged && t.tip.z_m - t.ground_z_m >= WEIGH_HEIGHT_M;
             // Counted from the plan's start, as `exc sim` does (not the return before it).
