@@ -675,6 +675,12 @@ pub struct SimGroundTruth {
     /// Largest cylinder force over its relief force (1 = at relief).
     #[serde(default)]
     pub stall_ratio: f64,
+    /// Pitch of the base off the ground (rad, nose up positive; 0 while it stands).
+    #[serde(default)]
+    pub base_pitch_rad: f64,
+    /// How far the base has slid forward since the start (m).
+    #[serde(default)]
+    pub base_slide_m: f64,
 }
 
 /// Maximum channels a [`RecorderStatus`] reports.

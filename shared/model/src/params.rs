@@ -82,22 +82,46 @@ pub struct BaseParams {
     pub com_x_m: f64,
     /// z of the base's centre of mass (m).
     pub com_z_m: f64,
+    /// x of the rear sprocket axle, i.e. of the backward tipping line (m).
+    pub rear_sprocket_x_m: f64,
+    /// Radius of gyration of the base about its centre of mass, for its pitch (m).
+    pub radius_of_gyration_m: f64,
 }
 
 /// `[bucket]`: capacity and payload.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BucketParams {
-    /// SAE heaped capacity (m³).
+    /// SAE heaped capacity (m³): the struck volume plus a heap at 1:1 (45°) over the
+    /// mouth (SAE J296).
     pub heaped_capacity_m3: f64,
     /// Cutting width (m).
     pub width_m: f64,
+    /// Length of the bucket's mouth, lip to the top of the back wall (m): with the width,
+    /// the base of the heap above the struck volume.
+    pub mouth_length_m: f64,
     /// Rated (100 % fill) payload (kg).
     pub rated_load_kg: f64,
     /// Payload centre of mass along the bucket line from the bucket pin (m).
     pub payload_com_along_m: f64,
     /// Payload centre of mass across the bucket line, + to the bowl side (m).
     pub payload_com_across_m: f64,
+}
+
+impl BucketParams {
+    /// Volume of a hip-roofed heap over the mouth whose sides stand at `side_rad` (m³):
+    /// on a mouth a × b (a ≤ b) it is (a/2) tan ψ high and holds a h (3b − a) / 6.
+    pub fn heap_volume_m3(&self, side_rad: f64) -> f64 {
+        let a = self.width_m.min(self.mouth_length_m);
+        let b = self.width_m.max(self.mouth_length_m);
+        let h = 0.5 * a * side_rad.tan();
+        a * h * (3.0 * b - a) / 6.0
+    }
+
+    /// The struck volume (m³): the SAE heaped capacity less its 1:1 heap.
+    pub fn struck_capacity_m3(&self) -> f64 {
+        self.heaped_capacity_m3 - self.heap_volume_m3(std::f64::consts::FRAC_PI_4)
+    }
 }
 
 /// `[hydraulics]`.
@@ -420,6 +444,12 @@ impl MachineParams {
         check("base.front_idler_z_m", b.front_idler_z_m, POSITION_M)?;
         check("base.com_x_m", b.com_x_m, POSITION_M)?;
         check("base.com_z_m", b.com_z_m, POSITION_M)?;
+        check("base.rear_sprocket_x_m", b.rear_sprocket_x_m, POSITION_M)?;
+        check(
+            "base.radius_of_gyration_m",
+            b.radius_of_gyration_m,
+            LENGTH_M,
+        )?;
 
         let bk = &self.bucket;
         check(
@@ -430,6 +460,11 @@ impl MachineParams {
         check(
             "bucket.width_m",
             bk.width_m,
+            Allowed::open_closed(0.0, 5.0, "m"),
+        )?;
+        check(
+            "bucket.mouth_length_m",
+            bk.mouth_length_m,
             Allowed::open_closed(0.0, 5.0, "m"),
         )?;
         check("bucket.rated_load_kg", bk.rated_load_kg, MASS_KG)?;
@@ -543,6 +578,17 @@ impl MachineParams {
                     "the front idler ({} m) must be ahead of the base's centre of mass ({} m), \
                      or the empty machine tips forward by itself",
                     b.front_idler_x_m, b.com_x_m
+                ),
+            ));
+        }
+
+        if b.rear_sprocket_x_m >= b.com_x_m {
+            return Err(inconsistent(
+                "base.rear_sprocket_x_m".into(),
+                format!(
+                    "the rear sprocket ({} m) must be behind the base's centre of mass ({} m), \
+                     or the empty machine tips backward by itself",
+                    b.rear_sprocket_x_m, b.com_x_m
                 ),
             ));
         }

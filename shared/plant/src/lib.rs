@@ -9,7 +9,8 @@
 //! * [`terrain`] — the height profile z(x) in the digging plane, cut by the bucket's
 //!   cutting edge and refilled by spill with exact volume bookkeeping, and the obstacles
 //!   (pipe, boulder) bedded in it with a compliant contact.
-//! * [`machine`], [`world`] — the arm's dynamics and hydraulics (on `exc-model`) and the
+//! * [`machine`], [`base`], [`world`] — the arm's dynamics and hydraulics (on
+//!   `exc-model`), the base that tips and slides when the loads exceed its hold, and the
 //!   plant that joins them with soil and terrain; [`sensors`], [`lidar`] — what the
 //!   machine's sensors would report.
 //! * [`scenario`], [`trajectory`], [`open_loop`] — the scenario files of DESIGN §9, taught
@@ -35,6 +36,8 @@
 //!     internal_friction_deg = 32.0
 //!     soil_tool_friction_deg = 21.0
 //!     swell_factor = 1.12
+//!     repose_angle_deg = 33.0
+//!     loose_cohesion_pa = 0.0
 //!     zelenin_blow_count_min = 1.0
 //!     zelenin_blow_count_max = 4.0
 //!     "#,
@@ -53,6 +56,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod base;
 pub mod lidar;
 pub mod machine;
 pub mod open_loop;

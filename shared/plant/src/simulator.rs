@@ -357,10 +357,12 @@ impl Simulator {
             joint_rate_rad_s: truth.theta_dot.into(),
             swing_angle_rad: 0.0,
             swing_rate_rad_s: 0.0,
-            base_pitch_rate_rad_s: 0.0,
+            // The IMUs and the GNSS antennas are on the machine: they see its pitch.
+            base_pitch_rate_rad_s: truth.base_pitch_rate_rad_s,
             head_pressure_pa: arm.head_pressure_pa.into(),
             rod_pressure_pa: arm.rod_pressure_pa.into(),
             gnss: GnssPose {
+                pitch_rad: truth.base_pitch_rad,
                 fix: GnssFix::Fixed,
                 ..Default::default()
             },
@@ -402,6 +404,8 @@ impl Simulator {
             lift_ratio: truth.lift_ratio,
             drag_ratio: truth.drag_ratio,
             stall_ratio: truth.stall_ratio,
+            base_pitch_rad: truth.base_pitch_rad,
+            base_slide_m: truth.base_slide_m,
         };
         let cloud = if self.lidar_on && self.step.is_multiple_of(LIDAR_PERIOD_STEPS) {
             let (pose, points) = scan(
@@ -499,5 +503,54 @@ mod tests {
         assert_eq!(at_relief, 0);
         assert!(worst < 0.5, "{worst:.2}");
         assert!(jump < 20e3, "{:.0} kN", jump / 1e3);
+    }
+
+    #[test]
+    fn pressing_the_bucket_on_a_boulder_lifts_the_front_and_the_gnss_sees_it() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let sets = [
+            "obstacle.kind=boulder",
+            "obstacle.x_m=6.5",
+            "obstacle.depth_m=0.05",
+            "obstacle.length_m=1.0",
+            "obstacle.height_m=0.5",
+        ]
+        .map(String::from);
+        let mut config = SimConfig::load(&dir, "flat-clay", &sets).unwrap();
+        let model = exc_model::ExcavatorModel::new(&config.machine).unwrap();
+        let above = exc_model::TipPose::new(6.5, -1.9, -1.8);
+        config.start = model.kinematics.inverse(&above).unwrap();
+        let mut sim = Simulator::new(config).unwrap();
+        sim.set_lidar(false);
+        let dbc = sim.dbc.clone();
+        let start = sim.plant().truth().theta;
+        let (mut pitch, mut gnss_pitch) = (0.0f64, 0.0f64);
+        for k in 0..2000 {
+            // The boom down at 0.2 rad/s: the bucket onto the boulder, and on.
+            let reference = start - Vector3::new(0.2 * k as f64 * STEP_S, 0.0, 0.0);
+            let mut batch = CanFrameBatch::default();
+            batch
+                .frames
+                .push(command_frame(&dbc, &reference, k).unwrap())
+                .unwrap();
+            sim.apply_commands(&batch);
+            let out = sim.step().unwrap();
+            pitch = pitch.max(out.truth.base_pitch_rad);
+            for frame in out.frames.frames.as_slice() {
+                if let Ok(d) = dbc.decode(frame)
+                    && d.message().name() == excavator::GNSS_ATTITUDE
+                {
+                    gnss_pitch = gnss_pitch.max(d.get(signal::PITCH).unwrap());
+                }
+            }
+        }
+        let plant = sim.plant();
+        assert!(pitch > 0.005, "the front lifted by {pitch} rad");
+        assert!(plant.overloads.lift.episodes >= 1 && plant.overloads.lift.seconds > 0.05);
+        // The GNSS reports it (within its ≈ 14 mrad noise at the default 1 cm).
+        assert!(
+            gnss_pitch > 0.5 * pitch,
+            "GNSS pitch {gnss_pitch} vs {pitch}"
+        );
     }
 }

@@ -73,6 +73,12 @@ pub struct SoilPreset {
     pub soil_tool_friction_deg: f64,
     /// Swell factor: loose volume / bank volume, ≥ 1.
     pub swell_factor: f64,
+    /// Angle of repose of the loose (dug) soil, degrees: the slope a cohesionless heap
+    /// stands at.
+    pub repose_angle_deg: f64,
+    /// Apparent cohesion of the loose soil in the bucket, Pa (stickiness: lets a heap
+    /// stand steeper than its repose angle, Culmann's critical height).
+    pub loose_cohesion_pa: f64,
     /// Lower end of Zelenin's blow count C for this medium (dimensionless).
     pub zelenin_blow_count_min: f64,
     /// Upper end of Zelenin's blow count C for this medium (dimensionless).
@@ -108,6 +114,40 @@ impl SoilPreset {
     /// Loose volume a bank volume occupies once dug, m³ (bank × swell).
     pub fn loose_volume_m3(&self, bank_volume_m3: f64) -> f64 {
         bank_volume_m3 * self.swell_factor
+    }
+
+    /// The steepest side slope, rad, at which a heap of this loose soil stands
+    /// `width_m` wide: a hip-roofed heap of side slope ψ is (w/2) tan ψ high, and stands
+    /// while that is below Culmann's critical height of a slope of angle ψ,
+    /// H_c = 4 c sin ψ cos φ / (γ (1 − cos(ψ − φ))) (Culmann 1866; Das, *Principles of
+    /// Geotechnical Engineering*, slope stability), with the loose soil's apparent
+    /// cohesion c, its repose angle as φ and its loose unit weight γ. Cohesionless soil
+    /// stands at its repose angle; a sticky one steeper (at most 80°).
+    pub fn heap_angle_rad(&self, width_m: f64) -> f64 {
+        let phi = self.repose_angle_deg.to_radians();
+        let gamma = self.loose_density_kg_per_m3() * STANDARD_GRAVITY_M_PER_S2;
+        let c = self.loose_cohesion_pa;
+        let stands = |psi: f64| {
+            let critical = 4.0 * c * psi.sin() * phi.cos() / (gamma * (1.0 - (psi - phi).cos()));
+            critical >= 0.5 * width_m * psi.tan()
+        };
+        let (mut lo, mut hi) = (phi, 80f64.to_radians());
+        if c <= 0.0 || !(width_m > 0.0) || !stands(lo + 1e-6) {
+            return phi;
+        }
+        if stands(hi) {
+            return hi;
+        }
+        // Taller heaps are less stable: bisect the last angle that stands.
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if stands(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
     }
 
     /// Surcharge pressure of a heap of loosened soil `height_m` high, Pa
@@ -177,6 +217,20 @@ impl SoilPreset {
             ),
         )?;
         check("swell_factor", self.swell_factor, 1.0, 2.0, "[1, 2]".into())?;
+        check(
+            "repose_angle_deg",
+            self.repose_angle_deg,
+            10.0,
+            60.0,
+            "[10, 60]".into(),
+        )?;
+        check(
+            "loose_cohesion_pa",
+            self.loose_cohesion_pa,
+            0.0,
+            self.cohesion_pa.max(0.0),
+            format!("[0, cohesion_pa = {}]", self.cohesion_pa),
+        )?;
         check(
             "zelenin_blow_count_min",
             self.zelenin_blow_count_min,
@@ -1583,6 +1637,8 @@ mod tests {
         internal_friction_deg = 30.0
         soil_tool_friction_deg = 20.0
         swell_factor = 1.2
+        repose_angle_deg = 33.0
+        loose_cohesion_pa = 0.0
         zelenin_blow_count_min = 2.0
         zelenin_blow_count_max = 4.0
     "#;

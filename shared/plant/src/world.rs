@@ -8,16 +8,13 @@ use exc_model::{ArmDynamics, MachineParams};
 use nalgebra::{Point2, Vector2, Vector3};
 
 use crate::PlantError;
+use crate::base::{Base, BaseParams};
 use crate::machine::{ArmStep, HydraulicArm, ServoParams};
 use crate::soil::{
     CutFrame, CutGeometry, SoilPreset, bearing_capacity_factors, digging_resistance,
-    surcharge_pa_from_mass,
 };
 use crate::terrain::{ContactParameters, Terrain};
 
-/// Soil may heap in the bucket up to this multiple of the SAE heaped volume before it
-/// spills (DESIGN §8: "up to ≈ 160 %"; estimate).
-pub const SPILL_LIMIT_OF_HEAPED: f64 = 1.6;
 /// The bucket pours while its opening faces at least this far below the horizontal
 /// (estimate: loose soil slides out of a steel bucket tilted past ≈ 20°, about the
 /// soil-steel friction angle).
@@ -32,15 +29,16 @@ pub const POUR_TIME_S: f64 = 1.0;
 pub const TRUCK_RIM_HEIGHT_M: f64 = 3.2;
 /// Cutting-edge (lip) thickness for the penetration term (DESIGN §8: 0.03–0.04 m).
 pub const LIP_THICKNESS_M: f64 = 0.035;
-/// Length of the bucket floor the load rests on, for the surcharge it puts on the cut
-/// (estimate: about the bucket's pin-to-tip length of 1.8 m less the back wall).
-pub const BUCKET_FLOOR_LENGTH_M: f64 = 1.5;
 /// How far ahead of the cutting edge, along its travel, the uncut surface is read for the
 /// cut depth (a few terrain cells; estimate).
 pub const CUT_LOOKAHEAD_M: f64 = 0.05;
 /// Band of the back shell that bears on the soil when the bucket is pushed back-first into
 /// it (estimate: about a sixth of the 1.8 m bucket).
 pub const BEARING_LENGTH_M: f64 = 0.3;
+/// Push of the back shell into the soil at which its bearing capacity is fully mobilised
+/// (estimate: 10 % of the 0.3 m bearing band; a footing reaches its ultimate load at a
+/// settlement of ≈ 5–10 % of its breadth in dense soil and more in loose, Vesić 1973).
+pub const BEARING_MOBILISATION_M: f64 = 0.03;
 /// Largest rake angle the FEE is evaluated at (100°, estimate). McKyes's wedge describes a
 /// blade up to about vertical; beyond, the bucket is swept upward or backward through the
 /// cut with its lip leaning over it, where the FEE's factors grow without bound (they
@@ -51,8 +49,6 @@ pub const MAX_RAKE_RAD: f64 = 100.0 * std::f64::consts::PI / 180.0;
 pub const CUT_FRAME_SMOOTHING_S: f64 = 0.02;
 /// Below this tip speed the cut frame (direction of travel) is kept from the last motion.
 pub const FRAME_MIN_SPEED_M_S: f64 = 0.01;
-/// Ground friction coefficient of the tracks (DESIGN §8: drag beyond 0.55 × normal force).
-pub const TRACK_FRICTION: f64 = 0.55;
 /// Bandwidth of the joint acceleration used for the carried soil's inertia in
 /// [`PlantTruth::external_force_n`] (estimate: above the arm's motion, below the servo's
 /// step-to-step chatter).
@@ -139,9 +135,10 @@ pub struct PlantTruth {
     pub theta: Vector3<f64>,
     /// Joint rates.
     pub theta_dot: Vector3<f64>,
-    /// Tip position (x, z) and φ.
+    /// Tip position (x, z) and φ in the world frame (the machine frame of the base where
+    /// it stood at the start; they differ once the base pitches or slides).
     pub tip: Vector3<f64>,
-    /// Contact force of soil and obstacles on the bucket, at the tip (x, z).
+    /// Contact force of soil and obstacles on the bucket, at the tip (x, z), world frame.
     pub contact_force_n: Vector2<f64>,
     /// Everything outside the empty machine that loads the bucket, as a tip force (x, z):
     /// the contact force plus the weight and inertia of the soil the bucket carries (the
@@ -173,6 +170,12 @@ pub struct PlantTruth {
     /// A relief-stall episode is on (a cylinder stalled, until below
     /// [`OVERLOAD_RELEASE`] of relief).
     pub relief_stalled: bool,
+    /// The base's pitch, rad (nose up positive; 0 on the ground).
+    pub base_pitch_rad: f64,
+    /// Its rate, rad/s.
+    pub base_pitch_rate_rad_s: f64,
+    /// How far the base has slid forward since the start, m.
+    pub base_slide_m: f64,
 }
 
 /// Soil bookkeeping of the cycle (bank mass, kg).
@@ -202,11 +205,9 @@ pub struct Plant {
     bucket_width_m: f64,
     spill_limit_kg: f64,
     payload_com: (f64, f64),
-    weight_n: f64,
     ground_z_m: f64,
-    front_idler_x_m: f64,
-    rear_pivot_x_m: f64,
-    base_com_x_m: f64,
+    /// The base on the ground: it pitches and slides when the loads exceed its hold.
+    base: Base,
     time_s: f64,
     last_tip: Point2<f64>,
     last_frame: Option<CutFrame>,
@@ -215,6 +216,8 @@ pub struct Plant {
     /// The step of the last [`Plant::step`] (s).
     step_s: f64,
     obstacle_entry: Option<(Point2<f64>, Vector2<f64>)>,
+    /// How far the back shell has been pushed into the soil (m, for its bearing).
+    back_push_m: f64,
     ledger: SoilLedger,
     /// Lift, drag and relief-stall episodes and time since the start.
     pub overloads: Overloads,
@@ -232,13 +235,13 @@ impl Plant {
     ) -> Result<Self, PlantError> {
         let arm = HydraulicArm::new(params, ServoParams::default(), theta)?;
         let tip = arm.model.kinematics.forward(&theta);
-        let g = params.dynamics.gravity_mps2;
-        // Heaped limit by volume: the SAE heaped volume holds loose soil.
-        let spill_limit_kg = SPILL_LIMIT_OF_HEAPED
-            * params.bucket.heaped_capacity_m3
+        // The bucket holds its struck volume of loose soil plus the heap the medium stands
+        // in over the mouth (DESIGN §8): more for a sticky clay than for dry sand.
+        let bucket = &params.bucket;
+        let spill_limit_kg = (bucket.struck_capacity_m3()
+            + bucket
+                .heap_volume_m3(soil.heap_angle_rad(bucket.width_m.min(bucket.mouth_length_m))))
             * soil.loose_density_kg_per_m3();
-        // The rear tipping line, mirrored about the base COM (estimate: tracks centred on it).
-        let rear_pivot_x_m = 2.0 * params.base.com_x_m - params.base.front_idler_x_m;
         let empty = arm.model.dynamics;
         Ok(Self {
             arm,
@@ -253,17 +256,15 @@ impl Plant {
                 params.bucket.payload_com_along_m,
                 params.bucket.payload_com_across_m,
             ),
-            weight_n: params.machine.operating_mass_kg * g,
             ground_z_m: -params.machine.boom_foot_height_m,
-            front_idler_x_m: params.base.front_idler_x_m,
-            rear_pivot_x_m,
-            base_com_x_m: params.base.com_x_m,
+            base: Base::new(BaseParams::from_machine(params)),
             time_s: 0.0,
             last_tip: Point2::new(tip.x_m, tip.z_m),
             last_frame: None,
             travel_velocity: Vector2::zeros(),
             step_s: 1e-3,
             obstacle_entry: None,
+            back_push_m: 0.0,
             ledger: SoilLedger::default(),
             overloads: Overloads::default(),
             truth: PlantTruth {
@@ -420,11 +421,12 @@ impl Plant {
                 depth_m: chip_m,
                 width_m: self.bucket_width_m,
                 rake_angle_rad: frame.rake_angle_rad().clamp(0.1, MAX_RAKE_RAD),
-                surcharge_pa: surcharge_pa_from_mass(
-                    self.ledger.in_bucket_kg,
-                    self.bucket_width_m,
-                    BUCKET_FLOOR_LENGTH_M,
-                ),
+                // Only the soil ahead of the lip loads the wedge (the load already in the
+                // bucket rests on its floor and shell, not on the failure surface): the
+                // loosened chip pushed up ahead of the edge, heaped about as high as the
+                // cut is deep (estimate, as the Zelenin check's), and any spill, which
+                // lies on the terrain ahead and deepens the cut itself.
+                surcharge_pa: self.soil.surcharge_pa_from_heap(chip_m),
                 lip_thickness_m: LIP_THICKNESS_M,
             };
             // Geometry outside the FEE's validity (D ≤ 0) gives no wedge force; the
@@ -460,16 +462,27 @@ impl Plant {
             // bowl side of the pin → tip line, 90° counter-clockwise (exc-model).
             let line = -blade / blade.norm().max(1e-9);
             let back = Vector2::new(-line.y, line.x);
+            // A footing's bearing capacity is mobilised by settling into the soil, not by
+            // a speed: the push into it builds up over BEARING_MOBILISATION_M and relaxes
+            // as the back moves away (a slow back-first drift meets a slowly growing
+            // resistance, not the full capacity at once; a bucket that jitters on the
+            // soil keeps the resistance its push has built instead of switching it on
+            // and off with the sign of its speed).
             let into = travel_velocity.dot(&back);
-            if into > 0.0 {
+            self.back_push_m =
+                (self.back_push_m + into * self.step_s).clamp(0.0, BEARING_MOBILISATION_M);
+            if self.back_push_m > 0.0 {
                 let factors = bearing_capacity_factors(self.soil.internal_friction_rad());
                 let gamma = self.soil.unit_weight_n_per_m3();
                 let q_ult = self.soil.cohesion_pa * factors.n_c
                     + gamma * depth * factors.n_q
                     + 0.5 * gamma * BEARING_LENGTH_M * factors.n_gamma;
                 let bearing = q_ult * BEARING_LENGTH_M * self.bucket_width_m;
-                soil -= back * bearing * (into / FRAME_MIN_SPEED_M_S).tanh();
+                let mobilised = (self.back_push_m / BEARING_MOBILISATION_M).min(1.0);
+                soil -= back * bearing * mobilised;
             }
+        } else {
+            self.back_push_m = 0.0;
         }
         (obstacle, soil, depth)
     }
@@ -487,17 +500,22 @@ impl Plant {
         let kinematics = &self.arm.model.kinematics;
         let pose = kinematics.forward(&theta);
         let joints = kinematics.joint_positions(&theta);
-        let tip = Point2::new(pose.x_m, pose.z_m);
-        let q_dot = kinematics.jacobian(&theta) * theta_dot;
-        let tip_velocity = Vector2::new(q_dot[0], q_dot[1]);
-        let blade = joints.bucket_pin_m - Vector2::new(tip.x, tip.y);
-
         let jacobian = kinematics.jacobian(&theta);
+        // The arm works in the machine frame; soil, terrain and obstacles are in the world
+        // frame, which the base's pitch and slide move the machine frame in.
+        let base = self.base;
+        let tip = base.to_world(Point2::new(pose.x_m, pose.z_m));
+        let tip_velocity_of = |theta_dot: &Vector3<f64>| {
+            let v = jacobian * theta_dot;
+            base.rotate_to_world(Vector2::new(v[0], v[1])) + base.velocity_at(tip)
+        };
+        let tip_velocity = tip_velocity_of(&theta_dot);
+        let blade = base.rotate_to_world(joints.bucket_pin_m - Vector2::new(pose.x_m, pose.z_m));
+
         let (obstacle, mut soil, depth) = self.contact_forces(tip, tip_velocity, blade);
-        let torque_of = |f: Vector2<f64>| jacobian.transpose() * Vector3::new(f.x, f.y, 0.0);
-        let tip_velocity_of = |arm: &HydraulicArm| {
-            let v = jacobian * arm.theta_dot();
-            Vector2::new(v[0], v[1])
+        let torque_of = |f: Vector2<f64>| {
+            let f = base.rotate_to_machine(f);
+            jacobian.transpose() * Vector3::new(f.x, f.y, 0.0)
         };
         // Soil resistance is passive and can at most stop the bucket, never throw it back.
         // Hundreds of kN on a few tonnes make it a stiff damper for an explicit 1 ms step, so
@@ -507,7 +525,7 @@ impl Plant {
         if soil.norm() > 0.0 {
             let mut free = self.arm.clone();
             free.step(angle_ref, rate_ref, &torque_of(obstacle), dt_s)?;
-            let v_free = tip_velocity_of(&free);
+            let v_free = tip_velocity_of(&free.theta_dot());
             let speed = v_free.norm();
             if speed > 1e-9 {
                 let direction = v_free / speed;
@@ -520,7 +538,7 @@ impl Plant {
                 }
                 let mut full = self.arm.clone();
                 full.step(angle_ref, rate_ref, &torque_of(obstacle + soil), dt_s)?;
-                let along_full = tip_velocity_of(&full).dot(&direction);
+                let along_full = tip_velocity_of(&full.theta_dot()).dot(&direction);
                 if along_full < 0.0 {
                     soil_share = speed / (speed - along_full);
                 }
@@ -550,11 +568,20 @@ impl Plant {
             .transpose()
             .lu()
             .solve(&(tau_ext - carried))
-            .map_or(force, |w| Vector2::new(w[0], w[1]));
+            .map_or(base.rotate_to_machine(force), |w| Vector2::new(w[0], w[1]));
+
+        // The base carries the arm: its weights (payload included) where they are, and
+        // the tip force. It pitches or slides when they exceed its hold.
+        let links = loaded.links();
+        let coms = loaded.link_com_positions_m(&theta);
+        let masses: [(f64, Point2<f64>); 3] =
+            std::array::from_fn(|i| (links[i].mass_kg, Point2::from(coms[i])));
+        let load = self.base.step(&masses, tip, force, dt_s);
 
         // The cutting edge's path since the last step takes the soil above it.
         let new_pose = self.arm.model.kinematics.forward(&self.arm.theta());
-        let new_tip = Point2::new(new_pose.x_m, new_pose.z_m);
+        let new_tip = self.base.to_world(Point2::new(new_pose.x_m, new_pose.z_m));
+        let new_phi = new_pose.phi_rad + self.base.pitch_rad;
         let removed_m3 = self
             .terrain
             .cut_below(self.last_tip, new_tip)
@@ -574,7 +601,7 @@ impl Plant {
             self.ledger.returned_kg += placed_kg;
             self.ledger.in_bucket_kg -= placed_kg;
         }
-        self.pour(new_pose.phi_rad, new_tip, dt_s)?;
+        self.pour(new_phi, new_tip, dt_s)?;
         self.last_tip = new_tip;
         let (along, across) = self.payload_com;
         self.arm
@@ -583,19 +610,21 @@ impl Plant {
             .set_payload(self.ledger.in_bucket_kg, along, across)
             .map_err(|e| PlantError::Diverged(format!("payload: {e}")))?;
 
-        // The base: the tip force reaches it through the arm.
-        let normal_n = self.weight_n - force.y;
-        let height = tip.y - self.ground_z_m;
-        let forward_moment = (tip.x - self.front_idler_x_m) * (-force.y) + height * force.x;
-        let forward_hold = self.weight_n * (self.front_idler_x_m - self.base_com_x_m);
-        let backward_moment = (tip.x - self.rear_pivot_x_m) * force.y - height * force.x;
-        let backward_hold = self.weight_n * (self.base_com_x_m - self.rear_pivot_x_m);
-        let lift_ratio = (forward_moment / forward_hold).max(backward_moment / backward_hold);
-        let drag_ratio = force.x.abs() / (TRACK_FRICTION * normal_n.max(1.0));
+        // Lift and drag are the base's own motion; their utilisations say how near it was.
+        let lift_ratio = load.lift_ratio();
+        let drag_ratio = load.drag_ratio(self.base.params().track_friction);
         let stall_ratio = arm_step.relief_ratio.iter().fold(0.0f64, |a, r| a.max(*r));
         let o = &mut self.overloads;
-        let lifted = o.lift.update_ratio(lift_ratio, dt_s);
-        let dragged = o.drag.update_ratio(drag_ratio, dt_s);
+        let lifted = o.lift.update(
+            self.base.lifted(),
+            self.base.lifted() || lift_ratio >= OVERLOAD_RELEASE,
+            dt_s,
+        );
+        let dragged = o.drag.update(
+            self.base.sliding(),
+            self.base.sliding() || drag_ratio >= OVERLOAD_RELEASE,
+            dt_s,
+        );
         let stalled = o.stall.update(
             arm_step.stalled.iter().any(|s| *s),
             stall_ratio >= OVERLOAD_RELEASE,
@@ -608,7 +637,7 @@ impl Plant {
             time_s: self.time_s,
             theta: self.arm.theta(),
             theta_dot: self.arm.theta_dot(),
-            tip: Vector3::new(new_pose.x_m, new_pose.z_m, new_pose.phi_rad),
+            tip: Vector3::new(new_tip.x, new_tip.y, new_phi),
             contact_force_n: force,
             external_force_n: external,
             arm: arm_step,
@@ -622,6 +651,9 @@ impl Plant {
             base_lifted: lifted,
             base_dragged: dragged,
             relief_stalled: stalled,
+            base_pitch_rad: self.base.pitch_rad,
+            base_pitch_rate_rad_s: self.base.pitch_rate_rad_s,
+            base_slide_m: self.base.slide_m,
         };
         Ok(&self.truth)
     }
@@ -634,6 +666,40 @@ mod tests {
     use crate::terrain::TerrainGrid;
     use exc_model::TipPose;
     use std::path::Path;
+
+    #[test]
+    fn the_load_in_the_bucket_does_not_load_the_wedge() {
+        // Sand: an empty and a 2.4 t bucket dragged through the same cut meet the same
+        // soil force (the load rests on the bucket, not on the failure surface ahead).
+        let contact = |load_kg: f64| {
+            let mut plant = holding(TipPose::new(7.0, -2.3, -2.2), load_kg);
+            plant.soil = SoilPresets::load(&config("soil.toml"))
+                .unwrap()
+                .get("sand")
+                .unwrap()
+                .clone();
+            plant.spill_limit_kg = f64::INFINITY;
+            let model = plant.arm().model.clone();
+            let mut peak = 0.0f64;
+            for k in 0..400 {
+                // Towards the machine at 0.5 m/s, 0.3 m deep.
+                let x = 7.0 - 0.5 * k as f64 * 1e-3;
+                let theta = model
+                    .kinematics
+                    .inverse(&TipPose::new(x, -2.3, -2.2))
+                    .unwrap();
+                let t = plant.step(&theta, &Vector3::zeros(), 1e-3).unwrap();
+                if k > 200 {
+                    peak = peak.max(t.contact_force_n.x.abs());
+                }
+            }
+            peak
+        };
+        let (empty, full) = (contact(0.0), contact(2400.0));
+        println!("empty {empty:.0} N, full {full:.0} N");
+        assert!(empty > 10e3, "the cut resists: {empty}");
+        assert!((full - empty).abs() < 0.05 * empty, "{empty} vs {full}");
+    }
 
     #[test]
     fn an_overload_hovering_at_its_limit_is_one_episode_and_its_time_counts() {

@@ -155,3 +155,50 @@ fn a_machine_whose_commands_stop_stops_after_the_command_timeout() {
     assert!(truth.joint_angle_rad[0] < target[0] - 0.1, "{truth:?}");
     assert!(truth.joint_rate_rad_s[0].abs() < 0.01, "{truth:?}");
 }
+
+/// The bucket holds its struck volume plus the heap its medium stands in (DESIGN §8):
+/// on the same taught flat cut, sand (cohesionless, 33°) spills at its limit, while clay
+/// and gravel (2000 kg/m³ bank both) keep what the path sweeps, below their higher
+/// limits; the limits follow the heaps: sticky clay > moist gravel > dry sand.
+#[test]
+fn clay_gravel_and_sand_fill_as_their_heaps_and_loose_densities_say() {
+    let params = exc_model::MachineParams::load(config_dir().join("excavator.toml")).unwrap();
+    let soils = exc_plant::soil::SoilPresets::load(&config_dir().join("soil.toml")).unwrap();
+    let bucket = params.bucket;
+    let limit_kg = |name: &str| {
+        let soil = soils.get(name).unwrap();
+        let heap = bucket.heap_volume_m3(soil.heap_angle_rad(bucket.width_m));
+        (bucket.struck_capacity_m3() + heap) * soil.loose_density_kg_per_m3()
+    };
+    let rated = bucket.rated_load_kg;
+    let (clay, gravel, sand) = (limit_kg("clay"), limit_kg("gravel"), limit_kg("sand"));
+    println!(
+        "limits: clay {:.0} %, gravel {:.0} %, sand {:.0} % of rated",
+        100.0 * clay / rated,
+        100.0 * gravel / rated,
+        100.0 * sand / rated
+    );
+    assert!(clay > gravel && gravel > sand);
+    assert!(
+        clay >= 1.5 * rated,
+        "the experts' band is reachable in clay"
+    );
+    assert!(gravel >= 1.2 * rated, "and in gravel");
+    assert!(sand < rated, "dry sand runs off a heap at 33°");
+    let payload_kg = |soil: &str| {
+        let set = format!("soil.preset={soil}");
+        run("flat-clay", &[&set]).unwrap().payload_t * 1000.0
+    };
+    let sand_payload = payload_kg("sand");
+    assert!(
+        (sand_payload - sand).abs() < 0.01 * sand,
+        "{sand_payload} vs {sand}"
+    );
+    let (clay_payload, gravel_payload) = (payload_kg("clay"), payload_kg("gravel"));
+    println!(
+        "payloads: clay {clay_payload:.0}, gravel {gravel_payload:.0}, sand {sand_payload:.0} kg"
+    );
+    assert!(clay_payload < clay, "clay keeps what the path sweeps");
+    assert!(gravel_payload <= gravel * 1.001);
+    assert!(gravel_payload > 1.2 * sand_payload);
+}
