@@ -132,7 +132,7 @@ impl SoilPreset {
             critical >= 0.5 * width_m * psi.tan()
         };
         let (mut lo, mut hi) = (phi, 80f64.to_radians());
-        if c <= 0.0 || !(width_m > 0.0) || !stands(lo + 1e-6) {
+        if c <= 0.0 || width_m.is_nan() || width_m <= 0.0 || !stands(lo + 1e-6) {
             return phi;
         }
         if stands(hi) {
