@@ -477,7 +477,10 @@ impl Plant {
                 let q_ult = self.soil.cohesion_pa * factors.n_c
                     + gamma * depth * factors.n_q
                     + 0.5 * gamma * BEARING_LENGTH_M * factors.n_gamma;
-                let bearing = q_ult * BEARING_LENGTH_M * self.bucket_width_m;
+                // On the part of the band that is in the soil (as the lip's face: the force
+                // grows from nothing as the shell enters, instead of jumping with the
+                // first millimetre of depth).
+                let bearing = q_ult * depth.min(BEARING_LENGTH_M) * self.bucket_width_m;
                 let mobilised = (self.back_push_m / BEARING_MOBILISATION_M).min(1.0);
                 soil -= back * bearing * mobilised;
             }
