@@ -444,6 +444,22 @@ mod tests {
         sim
     }
 
+    /// One step following `reference` (one actuator command frame, counter `k`).
+    fn command_step<'a>(
+        sim: &'a mut Simulator,
+        dbc: &Dbc,
+        reference: &Vector3<f64>,
+        k: usize,
+    ) -> &'a SimOutput {
+        let mut batch = CanFrameBatch::default();
+        batch
+            .frames
+            .push(command_frame(dbc, reference, k).unwrap())
+            .unwrap();
+        sim.apply_commands(&batch);
+        sim.step().unwrap()
+    }
+
     /// Steps `sim` through `references` (one command frame per step); returns the largest
     /// relief utilisation, the steps at relief and the largest boom-force change in a step.
     fn drive(
@@ -454,13 +470,7 @@ mod tests {
         let (mut worst, mut at_relief, mut jump) = (0.0f64, 0usize, 0.0f64);
         let mut last_force = sim.plant().truth().arm.cylinder_force_n[0];
         for (k, reference) in references.enumerate() {
-            let mut batch = CanFrameBatch::default();
-            batch
-                .frames
-                .push(command_frame(&dbc, &reference, k).unwrap())
-                .unwrap();
-            sim.apply_commands(&batch);
-            sim.step().unwrap();
+            command_step(sim, &dbc, &reference, k);
             let arm = sim.plant().truth().arm;
             // The first 0.2 s take up the gravity load from rest.
             if k > 200 {
@@ -528,13 +538,7 @@ mod tests {
         for k in 0..2000 {
             // The boom down at 0.2 rad/s: the bucket onto the boulder, and on.
             let reference = start - Vector3::new(0.2 * k as f64 * STEP_S, 0.0, 0.0);
-            let mut batch = CanFrameBatch::default();
-            batch
-                .frames
-                .push(command_frame(&dbc, &reference, k).unwrap())
-                .unwrap();
-            sim.apply_commands(&batch);
-            let out = sim.step().unwrap();
+            let out = command_step(&mut sim, &dbc, &reference, k);
             pitch = pitch.max(out.truth.base_pitch_rad);
             for frame in out.frames.frames.as_slice() {
                 if let Ok(d) = dbc.decode(frame)
