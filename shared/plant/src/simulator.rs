@@ -385,7 +385,7 @@ impl Simulator {
             contact: TipWrench {
                 force_x_n: truth.contact_force_n.x,
                 force_z_n: truth.contact_force_n.y,
-                moment_nm: 0.0,
+                moment_nm: truth.contact_moment_nm,
             },
             external: TipWrench {
                 force_x_n: truth.external_force_n.x,

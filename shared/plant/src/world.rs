@@ -39,6 +39,16 @@ pub const BEARING_LENGTH_M: f64 = 0.3;
 /// (estimate: 10 % of the 0.3 m bearing band; a footing reaches its ultimate load at a
 /// settlement of ≈ 5–10 % of its breadth in dense soil and more in loose, Vesić 1973).
 pub const BEARING_MOBILISATION_M: f64 = 0.03;
+/// Where the bucket meets obstacles: the lip and points of its floor and heel along the
+/// tip → pin chord, as fractions of it (estimate: the floor and heel span about the first
+/// 60 % of the 1.8 m chord; points 0.27 m apart, closer than a pipe's 0.3 m diameter).
+pub const SHELL_CONTACT_FRACTIONS: [f64; 5] = [0.0, 0.15, 0.3, 0.45, 0.6];
+/// Friction coefficient of the bucket's steel on a buried obstacle (estimate: steel on
+/// steel or concrete, dry to wet, 0.3–0.5).
+pub const OBSTACLE_FRICTION: f64 = 0.4;
+/// Slip speed below which obstacle friction is regularised (tanh(v / this); estimate:
+/// well below digging speeds, above the servo's millimetre-per-second jitter).
+pub const SLIP_SPEED_M_S: f64 = 0.01;
 /// Largest rake angle the FEE is evaluated at (100°, estimate). McKyes's wedge describes a
 /// blade up to about vertical; beyond, the bucket is swept upward or backward through the
 /// cut with its lip leaning over it, where the FEE's factors grow without bound (they
@@ -126,6 +136,21 @@ impl Overloads {
     }
 }
 
+/// The bucket's contact this step (world frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Contact {
+    /// The soil's cutting resistance (FEE and lip), at the tip.
+    cutting_n: Vector2<f64>,
+    /// The back shell's bearing, at the tip.
+    bearing_n: Vector2<f64>,
+    /// The obstacles' force on lip and shell, moved to the tip...
+    obstacle_n: Vector2<f64>,
+    /// ... with its moment about the tip.
+    obstacle_moment_nm: f64,
+    /// Cut depth at the tip.
+    depth_m: f64,
+}
+
 /// What the plant knows and the sensors do not: the truth of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PlantTruth {
@@ -138,6 +163,8 @@ pub struct PlantTruth {
     /// Tip position (x, z) and φ in the world frame (the machine frame of the base where
     /// it stood at the start; they differ once the base pitches or slides).
     pub tip: Vector3<f64>,
+    /// Moment about the tip of the obstacles' contact on the lip and shell, N·m.
+    pub contact_moment_nm: f64,
     /// Contact force of soil and obstacles on the bucket, at the tip (x, z), world frame.
     pub contact_force_n: Vector2<f64>,
     /// Everything outside the empty machine that loads the bucket, as a tip force (x, z):
@@ -215,7 +242,8 @@ pub struct Plant {
     travel_velocity: Vector2<f64>,
     /// The step of the last [`Plant::step`] (s).
     step_s: f64,
-    obstacle_entry: Option<(Point2<f64>, Vector2<f64>)>,
+    /// The normal of first contact of each shell contact point inside an obstacle.
+    obstacle_entry: [Option<Vector2<f64>>; SHELL_CONTACT_FRACTIONS.len()],
     /// How far the back shell has been pushed into the soil (m, for its bearing).
     back_push_m: f64,
     ledger: SoilLedger,
@@ -263,7 +291,7 @@ impl Plant {
             last_frame: None,
             travel_velocity: Vector2::zeros(),
             step_s: 1e-3,
-            obstacle_entry: None,
+            obstacle_entry: Default::default(),
             back_push_m: 0.0,
             ledger: SoilLedger::default(),
             overloads: Overloads::default(),
@@ -303,7 +331,7 @@ impl Plant {
             ));
         }
         self.terrain = terrain;
-        self.obstacle_entry = None;
+        self.obstacle_entry = Default::default();
         Ok(())
     }
 
@@ -348,34 +376,60 @@ impl Plant {
         Ok(())
     }
 
-    /// Soil (and obstacle) force on the bucket at the tip, for the current state.
-    /// Compliant contact with buried obstacles. The normal of first contact is kept while
-    /// the tip stays inside: re-evaluating the nearest surface every step would flip it once
-    /// the tip passed a pipe's centre line and let the tip slip through to the far side.
-    fn obstacle_force(&mut self, tip: Point2<f64>, tip_velocity: Vector2<f64>) -> Vector2<f64> {
-        let Some(p) = self.terrain.penetration_of(tip) else {
-            self.obstacle_entry = None;
-            return Vector2::zeros();
-        };
-        let (_, normal) = *self
-            .obstacle_entry
-            .get_or_insert((tip + p.normal * p.depth_m, p.normal));
-        // The depth is the true penetration (bounded by the obstacle's size); only the
-        // direction is kept from the entry.
-        let depth = p.depth_m;
-        let magnitude = self.contact.stiffness_n_per_m * depth
-            - self.contact.damping_n_s_per_m * tip_velocity.dot(&normal);
-        normal * magnitude.max(0.0)
+    /// Compliant contact of the bucket's lip and shell with buried obstacles: a penalty
+    /// force at each point of [`SHELL_CONTACT_FRACTIONS`] inside an obstacle, along its
+    /// surface normal, k d − c v_n (never pulling), with Coulomb friction
+    /// [`OBSTACLE_FRICTION`] along the surface (regularised below [`SLIP_SPEED_M_S`], so a
+    /// bucket resting on a pipe feels a steady force, not one that flips with the sign of
+    /// its millimetre jitter). Each point keeps the normal of its first contact while the
+    /// obstacle's nearest surface turns by more than 60° from it (a lip past a pipe's
+    /// centre line, or a box's corner) so it cannot slip through to the far side.
+    /// Returns the force (world frame) and its moment about the tip.
+    fn obstacle_contact(
+        &mut self,
+        tip: Point2<f64>,
+        tip_velocity: Vector2<f64>,
+        tip_rate_rad_s: f64,
+        blade: Vector2<f64>,
+    ) -> (Vector2<f64>, f64) {
+        let (mut force, mut moment) = (Vector2::zeros(), 0.0);
+        for (k, fraction) in SHELL_CONTACT_FRACTIONS.iter().enumerate() {
+            let r = blade * *fraction;
+            let point = tip + r;
+            let Some(p) = self.terrain.penetration_of(point) else {
+                self.obstacle_entry[k] = None;
+                continue;
+            };
+            let entry = *self.obstacle_entry[k].get_or_insert(p.normal);
+            let normal = if p.normal.dot(&entry) >= 0.5 {
+                p.normal
+            } else {
+                entry
+            };
+            let velocity = tip_velocity + tip_rate_rad_s * Vector2::new(-r.y, r.x);
+            let pressing = (self.contact.stiffness_n_per_m * p.depth_m
+                - self.contact.damping_n_s_per_m * velocity.dot(&normal))
+            .max(0.0);
+            let tangent = Vector2::new(-normal.y, normal.x);
+            let slip = velocity.dot(&tangent);
+            let f = normal * pressing
+                - tangent * (OBSTACLE_FRICTION * pressing * (slip / SLIP_SPEED_M_S).tanh());
+            force += f;
+            moment += r.x * f.y - r.y * f.x;
+        }
+        (force, moment)
     }
 
-    /// Obstacle force and the soil's full resistance on the bucket at the tip (before the
-    /// no-reversal limit of [`Plant::step`]), and the cut depth.
+    /// The bucket's contact with soil and obstacles now: the soil's cutting resistance
+    /// (before the no-reversal limit of [`Plant::step`]), the back shell's bearing, the
+    /// obstacles' force and moment, and the cut depth.
     fn contact_forces(
         &mut self,
         tip: Point2<f64>,
         tip_velocity: Vector2<f64>,
+        tip_rate_rad_s: f64,
         blade: Vector2<f64>,
-    ) -> (Vector2<f64>, Vector2<f64>, f64) {
+    ) -> Contact {
         // The direction of travel is that of the edge's motion over the last
         // CUT_FRAME_SMOOTHING_S (the chip and its wedge do not turn within a millisecond;
         // a frame that followed each step's velocity made the soil force, the velocity
@@ -402,8 +456,10 @@ impl Plant {
             .height_at_m(tip.x)
             .max(self.terrain.height_at_m(ahead_x));
         let depth = (surface - tip.y).max(0.0);
-        let obstacle = self.obstacle_force(tip, tip_velocity);
+        let (obstacle, obstacle_moment_nm) =
+            self.obstacle_contact(tip, tip_velocity, tip_rate_rad_s, blade);
         let mut soil = Vector2::zeros();
+        let mut bearing_n = Vector2::zeros();
         if depth > 0.0
             && let Some(frame) = self.last_frame
         {
@@ -452,9 +508,15 @@ impl Plant {
                 // A bucket is not a thin blade: its heel bears on the floor of the cut, so
                 // the normal component may push the bucket out of the soil but does not pull
                 // it in (a thin tine's "suction", which the heel carries).
+                // Cutting needs motion: the resistance is mobilised with the edge's speed
+                // up to FRAME_MIN_SPEED_M_S (a regularised Coulomb law), so a bucket at
+                // rest in the cut is held by its shell and the passivity limit, and its
+                // millimetre jitter does not switch the wedge force on and off.
+                let mobilised = (travel_velocity.norm() / FRAME_MIN_SPEED_M_S).min(1.0);
                 soil = (-force.tangential_n * frame.travel()
                     - force.normal_n.min(0.0) * frame.away_from_soil())
-                    * scale;
+                    * scale
+                    * mobilised;
             }
             // Pushed back-first into the soil (not edge- or mouth-first), the bucket's back
             // shell bears on it: Terzaghi's q = c N_c + γ d N_q + ½ γ B N_γ (Vesić's
@@ -482,12 +544,18 @@ impl Plant {
                 // first millimetre of depth).
                 let bearing = q_ult * depth.min(BEARING_LENGTH_M) * self.bucket_width_m;
                 let mobilised = (self.back_push_m / BEARING_MOBILISATION_M).min(1.0);
-                soil -= back * bearing * mobilised;
+                bearing_n = -back * bearing * mobilised;
             }
         } else {
             self.back_push_m = 0.0;
         }
-        (obstacle, soil, depth)
+        Contact {
+            cutting_n: soil,
+            bearing_n,
+            obstacle_n: obstacle,
+            obstacle_moment_nm,
+            depth_m: depth,
+        }
     }
 
     /// One step of `dt_s` towards the joint references.
@@ -515,11 +583,22 @@ impl Plant {
         let tip_velocity = tip_velocity_of(&theta_dot);
         let blade = base.rotate_to_world(joints.bucket_pin_m - Vector2::new(pose.x_m, pose.z_m));
 
-        let (obstacle, mut soil, depth) = self.contact_forces(tip, tip_velocity, blade);
-        let torque_of = |f: Vector2<f64>| {
+        let tip_rate_rad_s = (jacobian * theta_dot)[2] + base.pitch_rate_rad_s;
+        let contact = self.contact_forces(tip, tip_velocity, tip_rate_rad_s, blade);
+        let depth = contact.depth_m;
+        let mut soil = contact.cutting_n;
+        // Forces at the tip and a moment about it, world frame → joint torques.
+        let wrench_torque = |f: Vector2<f64>, moment_nm: f64| {
             let f = base.rotate_to_machine(f);
-            jacobian.transpose() * Vector3::new(f.x, f.y, 0.0)
+            jacobian.transpose() * Vector3::new(f.x, f.y, moment_nm)
         };
+        // What does not depend on the cutting resistance's share: the obstacles and the
+        // back shell's bearing (a reaction to how far the shell has been pushed in, which
+        // the passivity limit below must not switch with the sign of a jittering speed).
+        let (obstacle, obstacle_moment_nm) = (
+            contact.obstacle_n + contact.bearing_n,
+            contact.obstacle_moment_nm,
+        );
         // Soil resistance is passive and can at most stop the bucket, never throw it back.
         // Hundreds of kN on a few tonnes make it a stiff damper for an explicit 1 ms step, so
         // the step is predicted without and with it, and the resistance is limited to what
@@ -527,7 +606,12 @@ impl Plant {
         let mut soil_share = 1.0;
         if soil.norm() > 0.0 {
             let mut free = self.arm.clone();
-            free.step(angle_ref, rate_ref, &torque_of(obstacle), dt_s)?;
+            free.step(
+                angle_ref,
+                rate_ref,
+                &wrench_torque(obstacle, obstacle_moment_nm),
+                dt_s,
+            )?;
             let v_free = tip_velocity_of(&free.theta_dot());
             let speed = v_free.norm();
             if speed > 1e-9 {
@@ -540,7 +624,12 @@ impl Plant {
                     soil -= direction * assisting;
                 }
                 let mut full = self.arm.clone();
-                full.step(angle_ref, rate_ref, &torque_of(obstacle + soil), dt_s)?;
+                full.step(
+                    angle_ref,
+                    rate_ref,
+                    &wrench_torque(obstacle + soil, obstacle_moment_nm),
+                    dt_s,
+                )?;
                 let along_full = tip_velocity_of(&full.theta_dot()).dot(&direction);
                 if along_full < 0.0 {
                     soil_share = speed / (speed - along_full);
@@ -550,7 +639,7 @@ impl Plant {
             }
         }
         let force = obstacle + soil * soil_share;
-        let tau_ext = torque_of(force);
+        let tau_ext = wrench_torque(force, obstacle_moment_nm);
         // The carried soil's share, seen from the empty machine's model:
         // (M − M₀) θ̈ + (C − C₀) θ̇ + (g − g₀) with the payload this step started with. θ̈ is
         // low-passed at CARRIED_ACCELERATION_HZ: the servo's millisecond chatter is no load
@@ -642,6 +731,7 @@ impl Plant {
             theta_dot: self.arm.theta_dot(),
             tip: Vector3::new(new_tip.x, new_tip.y, new_phi),
             contact_force_n: force,
+            contact_moment_nm: obstacle_moment_nm,
             external_force_n: external,
             arm: arm_step,
             bucket_soil_kg: self.ledger.in_bucket_kg,
@@ -669,6 +759,80 @@ mod tests {
     use crate::terrain::TerrainGrid;
     use exc_model::TipPose;
     use std::path::Path;
+
+    /// A plant on flat clay with a pipe (r = 0.15 m) whose top is 2 cm under the surface
+    /// at x = 7 m, the bucket held with its lip at `tip`.
+    fn over_a_pipe(tip: TipPose) -> Plant {
+        let mut plant = holding(tip, 0.0);
+        let mut terrain = plant.terrain().clone();
+        terrain
+            .add_obstacle(crate::terrain::Obstacle::Pipe {
+                centre_m: Point2::new(7.0, -2.0 - 0.02 - 0.15),
+                radius_m: 0.15,
+            })
+            .unwrap();
+        plant.terrain = terrain;
+        plant
+    }
+
+    #[test]
+    fn the_bucket_shell_meets_the_pipe_too_not_only_the_lip() {
+        // The heel (30 % of the way from the lip to the pin) 2 cm inside the pipe's top,
+        // the lip beside it in the soil: the pipe pushes on the shell, with a moment.
+        let probe = holding(TipPose::new(7.0, -1.9, -2.2), 0.0);
+        let kinematics = &probe.arm().model.kinematics;
+        let theta = probe.arm().theta();
+        let pose = kinematics.forward(&theta);
+        let blade =
+            kinematics.joint_positions(&theta).bucket_pin_m - Vector2::new(pose.x_m, pose.z_m);
+        let heel = Point2::new(7.0, -2.04);
+        let lip = heel - 0.3 * blade;
+        let mut plant = over_a_pipe(TipPose::new(lip.x, lip.y, -2.2));
+        assert!(
+            plant.terrain().penetration_of(lip).is_none(),
+            "the lip is clear"
+        );
+        let held = plant.arm().theta();
+        let t = plant.step(&held, &Vector3::zeros(), 1e-3).unwrap();
+        assert!(t.contact_force_n.y > 50e3, "{:?}", t.contact_force_n);
+        assert!(
+            t.contact_moment_nm.abs() > 0.1 * 50e3,
+            "{}",
+            t.contact_moment_nm
+        );
+    }
+
+    #[test]
+    fn a_bucket_pressed_on_the_pipe_feels_a_steady_force() {
+        // The lip pressed 3 cm into the pipe's top and held there for a second: the
+        // contact settles to a steady push, with no sign flip from one step to the next.
+        let mut plant = over_a_pipe(TipPose::new(7.0, -2.0, -2.2));
+        let model = plant.arm().model.clone();
+        let pressed = model
+            .kinematics
+            .inverse(&TipPose::new(7.0, -2.05, -2.2))
+            .unwrap();
+        let (mut lo, mut hi, mut jump) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64);
+        let mut last = Vector2::zeros();
+        for k in 0..1500 {
+            let t = plant.step(&pressed, &Vector3::zeros(), 1e-3).unwrap();
+            let f = t.contact_force_n;
+            if k >= 1000 {
+                lo = lo.min(f.x);
+                hi = hi.max(f.x);
+                jump = jump.max((f - last).norm());
+            }
+            last = f;
+        }
+        println!("horizontal {lo:.0}..{hi:.0} N, largest step {jump:.0} N, last {last:?}");
+        assert!(last.y > 50e3, "the pipe carries the push: {last:?}");
+        assert!(lo * hi >= 0.0 || hi - lo < 5e3, "no sign flip: {lo}..{hi}");
+        assert!(
+            jump < 0.05 * last.norm(),
+            "steady: {jump} of {}",
+            last.norm()
+        );
+    }
 
     #[test]
     fn the_load_in_the_bucket_does_not_load_the_wedge() {
