@@ -140,7 +140,7 @@ fn the_adaptive_scale_finds_the_medium_without_its_preset() {
     // The presets of control.toml were measured over the whole dig of this taught cycle;
     // the adaptive mode sees only the first part of each cut and no preset.
     let mut found = Vec::new();
-    for (soil, preset) in [("clay", 1.0), ("gravel", 0.925), ("sand", 0.48)] {
+    for (soil, preset) in [("clay", 1.0), ("gravel", 0.85), ("sand", 0.51)] {
         let sets = [format!("soil.preset={soil}")];
         let setup = CycleSetup::load(&config_dir(), "flat-clay", &sets).unwrap();
         let r = run_cycle(&setup, Mode::ModulatedAdaptive, false, |_| {}).unwrap();
