@@ -29,8 +29,11 @@ pub const POUR_TIME_S: f64 = 1.0;
 pub const TRUCK_RIM_HEIGHT_M: f64 = 3.2;
 /// Cutting-edge (lip) thickness for the penetration term (DESIGN §8: 0.03–0.04 m).
 pub const LIP_THICKNESS_M: f64 = 0.035;
-/// How far ahead of the cutting edge, along its travel, the uncut surface is read for the
-/// cut depth (a few terrain cells; estimate).
+/// How far ahead of the cutting edge the uncut surface is read for the cut depth: where
+/// the edge will be this much later at its (smoothed) speed (estimate: 0.1 s, a few
+/// terrain cells at cutting speed), at most [`CUT_LOOKAHEAD_M`].
+pub const CUT_LOOKAHEAD_S: f64 = 0.1;
+/// The look-ahead's limit, m (a few terrain cells; estimate).
 pub const CUT_LOOKAHEAD_M: f64 = 0.05;
 /// Band of the back shell that bears on the soil when the bucket is pushed back-first into
 /// it (estimate: about a sixth of the 1.8 m bucket).
@@ -381,9 +384,10 @@ impl Plant {
     /// surface normal, k d − c v_n (never pulling), with Coulomb friction
     /// [`OBSTACLE_FRICTION`] along the surface (regularised below [`SLIP_SPEED_M_S`], so a
     /// bucket resting on a pipe feels a steady force, not one that flips with the sign of
-    /// its millimetre jitter). Each point keeps the normal of its first contact while the
-    /// obstacle's nearest surface turns by more than 60° from it (a lip past a pipe's
-    /// centre line, or a box's corner) so it cannot slip through to the far side.
+    /// its millimetre jitter). The normal is the obstacle's nearest surface's; a point that
+    /// has gone so deep that it turned by more than 90° from the normal of its first
+    /// contact (past a pipe's centre line) keeps that first one, so it cannot slip through
+    /// to the far side.
     /// Returns the force (world frame) and its moment about the tip.
     fn obstacle_contact(
         &mut self,
@@ -401,7 +405,7 @@ impl Plant {
                 continue;
             };
             let entry = *self.obstacle_entry[k].get_or_insert(p.normal);
-            let normal = if p.normal.dot(&entry) >= 0.5 {
+            let normal = if p.normal.dot(&entry) > 0.0 {
                 p.normal
             } else {
                 entry
@@ -444,13 +448,13 @@ impl Plant {
             self.last_frame = Some(frame);
         }
         // The cut depth is that of the soil the edge is about to cut: the cells behind it
-        // were lowered to its path on the last step. The look-ahead scales with the travel's
-        // horizontal part, so a bucket swept (nearly) vertically reads its own column
-        // continuously instead of jumping between the cut and the uncut side.
-        let ahead_x = match self.last_frame {
-            Some(frame) => tip.x + frame.travel().x * CUT_LOOKAHEAD_M,
-            None => tip.x,
-        };
+        // were lowered to its path on the last step. The look-ahead is where the edge will
+        // be, so it scales with the travel's horizontal speed: a bucket swept (nearly)
+        // vertically reads its own column, and one creeping at the foot of a cut face
+        // meets the face as it reaches it instead of jumping its full height into the
+        // depth whenever its millimetre jitter turns forward.
+        let ahead_x =
+            tip.x + (travel_velocity.x * CUT_LOOKAHEAD_S).clamp(-CUT_LOOKAHEAD_M, CUT_LOOKAHEAD_M);
         let surface = self
             .terrain
             .height_at_m(tip.x)
