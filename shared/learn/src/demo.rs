@@ -43,6 +43,9 @@ const RETURN_S: f64 = 2.5;
 /// The operator pours until the bucket looks empty (kg) or at most this long (s).
 const EMPTY_KG: f64 = 20.0;
 const MAX_POUR_S: f64 = 4.0;
+/// The longest an operator waits, curled, for a lagging bucket to clear the truck's rim
+/// before opening it (s; estimate).
+const MAX_CLEAR_S: f64 = 3.0;
 /// The tip counts as having dug once this far below the ground it saw (m).
 const DUG_M: f64 = 0.05;
 
@@ -149,6 +152,8 @@ pub fn run_demos(
     let mut config = config.clone();
     config.start = ik(&path.pose(0.0, 0.0), "cycle 0 start")?;
     let dbc = config.dbc.clone();
+    // The truck's rim in the machine frame (the plant pours into the truck above it).
+    let rim_z_m = exc_plant::world::TRUCK_RIM_HEIGHT_M - config.machine.machine.boom_foot_height_m;
     let mut sim = Simulator::new(config)?;
     sim.replace_terrain(first_terrain)?;
     let mut decoder = StateDecoder::new(&dbc, StateDecoderConfig::default())
@@ -227,6 +232,13 @@ pub fn run_demos(
         for k in 0..(RAISE_S / STEP_S).round() as usize {
             let angles = minimum_jerk(&from, &carry, k as f64 * STEP_S, RAISE_S);
             advance(&mut sim, &angles, &mut observe)?;
+        }
+        // An operator opens the bucket over the truck, not on the way: a bucket that lags
+        // its raise (pulled out through a slope's face) is held curled until it is clear.
+        let mut held_s = 0.0;
+        while held_s < MAX_CLEAR_S && sim.plant().truth().tip.y < rim_z_m {
+            advance(&mut sim, &carry, &mut observe)?;
+            held_s += STEP_S;
         }
         for k in 0..(OPEN_S / STEP_S).round() as usize {
             let angles = minimum_jerk(&carry, &dump, k as f64 * STEP_S, OPEN_S);

@@ -322,9 +322,14 @@ impl Plant {
     /// ground, or with a grid of another size.
     pub fn replace_terrain(&mut self, terrain: Terrain) -> Result<(), PlantError> {
         if self.truth.cut_depth_m > 0.0 || self.truth.contact_force_n.norm() > 0.0 {
-            return Err(PlantError::Config(
-                "the terrain can only be replaced with the bucket out of the ground".into(),
-            ));
+            return Err(PlantError::Config(format!(
+                "the terrain can only be replaced with the bucket out of the ground (cut \
+                 depth {:.3} m, contact force {:.0} N, tip at x = {:.2} m, z = {:.2} m)",
+                self.truth.cut_depth_m,
+                self.truth.contact_force_n.norm(),
+                self.truth.tip.x,
+                self.truth.tip.y
+            )));
         }
         if terrain.cell_count() != self.terrain.cell_count()
             || terrain.x_min_m() != self.terrain.x_min_m()
