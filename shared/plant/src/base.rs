@@ -96,6 +96,32 @@ impl BaseLoad {
     }
 }
 
+/// Where the machine frame is in the world frame: slid along the ground and pitched about
+/// a tipping line (the identity for a base standing where it started).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MachinePose {
+    /// Slide along the ground, m.
+    pub slide_m: f64,
+    /// Pitch, rad (nose up positive).
+    pub pitch_rad: f64,
+    /// The tipping line it turns about, machine frame (any point when the pitch is 0).
+    pub pivot_m: Point2<f64>,
+}
+
+impl MachinePose {
+    /// A machine-frame point in the world frame.
+    pub fn to_world(&self, p_m: Point2<f64>) -> Point2<f64> {
+        let e = self.pivot_m;
+        e + Rotation2::new(self.pitch_rad) * (p_m - e) + Vector2::new(self.slide_m, 0.0)
+    }
+
+    /// A world point in the machine frame.
+    pub fn to_machine(&self, p_w: Point2<f64>) -> Point2<f64> {
+        let e = self.pivot_m;
+        e + Rotation2::new(-self.pitch_rad) * (p_w - Vector2::new(self.slide_m, 0.0) - e)
+    }
+}
+
 /// The base's pose and motion relative to where it stood.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Base {
@@ -149,13 +175,18 @@ impl Base {
         }
     }
 
+    /// Where its machine frame is in the world.
+    pub fn pose(&self) -> MachinePose {
+        MachinePose {
+            slide_m: self.slide_m,
+            pitch_rad: self.pitch_rad,
+            pivot_m: self.pivot_m().unwrap_or(self.params.front_edge_m),
+        }
+    }
+
     /// A machine-frame point in the world frame.
     pub fn to_world(&self, p_m: Point2<f64>) -> Point2<f64> {
-        let shift = Vector2::new(self.slide_m, 0.0);
-        match self.pivot_m() {
-            Some(e) => e + Rotation2::new(self.pitch_rad) * (p_m - e) + shift,
-            None => p_m + shift,
-        }
+        self.pose().to_world(p_m)
     }
 
     /// A machine-frame direction in the world frame.

@@ -46,6 +46,9 @@ use rand::{Rng, RngExt};
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+use nalgebra::Point2;
+
+use crate::base::MachinePose;
 use crate::scenario::SensorSpec;
 use crate::terrain::Terrain;
 
@@ -280,6 +283,27 @@ pub fn scan_into<R: Rng + ?Sized>(
     rng: &mut R,
     points: &mut Vec<LidarPoint>,
 ) -> Result<LidarPose, LidarError> {
+    scan_from(
+        terrain,
+        &MachinePose::default(),
+        boom_angle_rad,
+        params,
+        rng,
+        points,
+    )
+}
+
+/// [`scan_into`] from a machine whose base has slid or pitched (`machine`): the rays leave
+/// the sensor where the boom carries it in the world, and the returns are reported in the
+/// machine frame, as a sensor on the machine measures them.
+pub fn scan_from<R: Rng + ?Sized>(
+    terrain: &Terrain,
+    machine: &MachinePose,
+    boom_angle_rad: f64,
+    params: &LidarParams,
+    rng: &mut R,
+    points: &mut Vec<LidarPoint>,
+) -> Result<LidarPose, LidarError> {
     params.validate()?;
     if !boom_angle_rad.is_finite() {
         return Err(LidarError::BoomAngle(boom_angle_rad));
@@ -295,11 +319,13 @@ pub fn scan_into<R: Rng + ?Sized>(
         } else {
             beam as f64 / (beams - 1) as f64
         };
-        let pitch_rad = pose.sensor_pitch_rad + (u - 0.5) * params.field_of_view_rad;
+        let pitch_rad =
+            pose.sensor_pitch_rad + (u - 0.5) * params.field_of_view_rad + machine.pitch_rad;
         let (dz, dx) = pitch_rad.sin_cos();
+        let origin = machine.to_world(Point2::new(pose.sensor_x_m, pose.sensor_z_m));
         let ray = Ray {
-            origin_x_m: pose.sensor_x_m,
-            origin_z_m: pose.sensor_z_m,
+            origin_x_m: origin.x,
+            origin_z_m: origin.y,
             dx,
             dz,
         };
@@ -319,10 +345,11 @@ pub fn scan_into<R: Rng + ?Sized>(
             }
             let intensity =
                 (cos_incidence * (1.0 - 0.5 * measured_m / params.max_range_m)).clamp(0.0, 1.0);
+            let hit = machine.to_machine(Point2::new(ray.x_at(measured_m), ray.z_at(measured_m)));
             let point = LidarPoint {
-                x_m: ray.x_at(measured_m) as f32,
+                x_m: hit.x as f32,
                 y_m: y_m as f32,
-                z_m: ray.z_at(measured_m) as f32,
+                z_m: hit.y as f32,
                 intensity: intensity as f32,
             };
             let finite = [point.x_m, point.y_m, point.z_m, point.intensity]
@@ -539,6 +566,40 @@ mod tests {
         let header = up.header(Header::default());
         assert_eq!(header.frame_id.as_str(), FRAME_ID);
         assert_eq!(header.sensor_pitch_rad, up.sensor_pitch_rad);
+    }
+
+    #[test]
+    fn a_slid_and_pitched_machine_sees_the_ground_from_where_it_is() {
+        let slope = Terrain::sloped(&grid(), -2.0, 6.0, 30f64.to_radians(), None).expect("terrain");
+        let machine = MachinePose {
+            slide_m: 0.5,
+            pitch_rad: 0.02,
+            pivot_m: Point2::new(1.35, -2.0),
+        };
+        let mut points = Vec::new();
+        scan_from(
+            &slope,
+            &machine,
+            BOOM_RAD,
+            &params(0.0, 0.0),
+            &mut rng(1),
+            &mut points,
+        )
+        .expect("scan");
+        assert!(points.len() > 2000, "{} points", points.len());
+        for p in &points {
+            // Reported in the machine frame: back in the world they lie on the surface.
+            let world = machine.to_world(Point2::new(f64::from(p.x_m), f64::from(p.z_m)));
+            let error = world.y - slope.height_at_m(world.x);
+            assert!(error.abs() < 1e-4, "{p:?}: {error}");
+        }
+        // The slope's foot 0.5 m nearer than a standing machine sees it.
+        let foot = points
+            .iter()
+            .filter(|p| f64::from(p.z_m) > -2.0 + 0.05 - 0.02 * (f64::from(p.x_m) - 1.35))
+            .map(|p| f64::from(p.x_m))
+            .fold(f64::INFINITY, f64::min);
+        assert!((foot - 5.5).abs() < 0.2, "{foot}");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::PlantError;
-use crate::lidar::{LidarParams, scan};
+use crate::lidar::{LidarParams, scan_from};
 use crate::open_loop::{STEP_S, build_terrain};
 use crate::scenario::Scenario;
 use crate::sensors::{SensorInput, SensorModel};
@@ -408,11 +408,14 @@ impl Simulator {
             base_slide_m: truth.base_slide_m,
         };
         let cloud = if self.lidar_on && self.step.is_multiple_of(LIDAR_PERIOD_STEPS) {
-            let (pose, points) = scan(
+            let mut points = Vec::new();
+            let pose = scan_from(
                 self.plant.terrain(),
+                &self.plant.machine_pose(),
                 truth.theta[0],
                 &self.lidar,
                 &mut self.lidar_rng,
+                &mut points,
             )
             .map_err(|e| PlantError::Diverged(format!("lidar at step {}: {e}", self.step)))?;
             Some((pose.header(header), points))

@@ -343,6 +343,11 @@ impl Plant {
         Ok(())
     }
 
+    /// Where the machine frame is in the world (the base's slide and pitch).
+    pub fn machine_pose(&self) -> crate::base::MachinePose {
+        self.base.pose()
+    }
+
     /// The arm (model and state).
     pub fn arm(&self) -> &HydraulicArm {
         &self.arm
