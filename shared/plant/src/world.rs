@@ -243,6 +243,8 @@ pub struct Plant {
     last_frame: Option<CutFrame>,
     /// The tip velocity low-passed over [`CUT_FRAME_SMOOTHING_S`].
     travel_velocity: Vector2<f64>,
+    /// The bucket's angular rate (world) low-passed the same way, rad/s.
+    tip_rate_smooth_rad_s: f64,
     /// The step of the last [`Plant::step`] (s).
     step_s: f64,
     /// The normal of first contact of each shell contact point inside an obstacle.
@@ -293,6 +295,7 @@ impl Plant {
             last_tip: Point2::new(tip.x_m, tip.z_m),
             last_frame: None,
             travel_velocity: Vector2::zeros(),
+            tip_rate_smooth_rad_s: 0.0,
             step_s: 1e-3,
             obstacle_entry: Default::default(),
             back_push_m: 0.0,
@@ -392,9 +395,10 @@ impl Plant {
     /// Compliant contact of the bucket's lip and shell with buried obstacles: a penalty
     /// force at each point of [`SHELL_CONTACT_FRACTIONS`] inside an obstacle, along its
     /// surface normal, k d − c v_n (never pulling), with Coulomb friction
-    /// [`OBSTACLE_FRICTION`] along the surface (regularised below [`SLIP_SPEED_M_S`], so a
-    /// bucket resting on a pipe feels a steady force, not one that flips with the sign of
-    /// its millimetre jitter). The normal is the obstacle's nearest surface's; a point that
+    /// [`OBSTACLE_FRICTION`] along the surface (regularised below [`SLIP_SPEED_M_S`]), both
+    /// on the lip's and shell's motion over the last [`CUT_FRAME_SMOOTHING_S`] (`velocity`,
+    /// `rate`): a bucket resting on a pipe at relief jitters by a few cm/s from one
+    /// millisecond to the next, and friction on that flipped sign every step. The normal is the obstacle's nearest surface's; a point that
     /// has gone so deep that it turned by more than 90° from the normal of its first
     /// contact (past a pipe's centre line) keeps that first one, so it cannot slip through
     /// to the far side.
@@ -402,8 +406,8 @@ impl Plant {
     fn obstacle_contact(
         &mut self,
         tip: Point2<f64>,
-        tip_velocity: Vector2<f64>,
-        tip_rate_rad_s: f64,
+        velocity: Vector2<f64>,
+        rate_rad_s: f64,
         blade: Vector2<f64>,
     ) -> (Vector2<f64>, f64) {
         let (mut force, mut moment) = (Vector2::zeros(), 0.0);
@@ -420,7 +424,7 @@ impl Plant {
             } else {
                 entry
             };
-            let velocity = tip_velocity + tip_rate_rad_s * Vector2::new(-r.y, r.x);
+            let velocity = velocity + rate_rad_s * Vector2::new(-r.y, r.x);
             let pressing = (self.contact.stiffness_n_per_m * p.depth_m
                 - self.contact.damping_n_s_per_m * velocity.dot(&normal))
             .max(0.0);
@@ -452,6 +456,7 @@ impl Plant {
         let alpha = (self.step_s / CUT_FRAME_SMOOTHING_S).min(1.0);
         self.travel_velocity += (tip_velocity - self.travel_velocity) * alpha;
         let travel_velocity = self.travel_velocity;
+        self.tip_rate_smooth_rad_s += (tip_rate_rad_s - self.tip_rate_smooth_rad_s) * alpha;
         if travel_velocity.norm() > FRAME_MIN_SPEED_M_S
             && let Some(frame) = CutFrame::from_blade(travel_velocity, blade)
         {
@@ -471,7 +476,7 @@ impl Plant {
             .max(self.terrain.height_at_m(ahead_x));
         let depth = (surface - tip.y).max(0.0);
         let (obstacle, obstacle_moment_nm) =
-            self.obstacle_contact(tip, tip_velocity, tip_rate_rad_s, blade);
+            self.obstacle_contact(tip, travel_velocity, self.tip_rate_smooth_rad_s, blade);
         let mut soil = Vector2::zeros();
         let mut bearing_n = Vector2::zeros();
         if depth > 0.0
