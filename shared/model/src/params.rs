@@ -821,6 +821,29 @@ mod tests {
         let mut p = reference();
         p.joints.arm.max_rad = 0.2; // crosses the straight-arm singularity
         assert_eq!(key_of(&p), "joints.arm.max_rad");
+
+        // The base and bucket keys of issue 12.
+        let mut p = reference();
+        p.base.rear_sprocket_x_m = p.base.com_x_m + 0.1; // the empty machine tips backward
+        assert_eq!(key_of(&p), "base.rear_sprocket_x_m");
+
+        let mut p = reference();
+        p.base.radius_of_gyration_m = 0.0;
+        assert_eq!(key_of(&p), "base.radius_of_gyration_m");
+
+        let mut p = reference();
+        p.bucket.mouth_length_m = f64::NAN;
+        assert_eq!(key_of(&p), "bucket.mouth_length_m");
+    }
+
+    #[test]
+    fn the_sae_heap_over_the_mouth_and_the_struck_volume() {
+        // 1.5 × 1.5 m mouth: a 1:1 pyramid 0.75 m high holds 1.5² × 0.75 / 3 = 0.5625 m³,
+        // so the struck volume is 1.8 − 0.5625 m³.
+        let p = reference();
+        let heap = p.bucket.heap_volume_m3(std::f64::consts::FRAC_PI_4);
+        assert!((heap - 0.5625).abs() < 1e-9, "{heap}");
+        assert!((p.bucket.struck_capacity_m3() - 1.2375).abs() < 1e-9);
     }
 
     #[test]

@@ -1596,6 +1596,27 @@ mod tests {
 
     /// The table for the project notes (`cargo test -p exc-plant zelenin_table -- --nocapture`).
     #[test]
+    fn a_heap_stands_at_its_repose_angle_and_steeper_when_sticky() {
+        let presets = shipped();
+        let sand = presets.get("sand").unwrap();
+        assert!((sand.heap_angle_rad(1.5).to_degrees() - 33.0).abs() < 1e-9);
+        let clay = presets.get("clay").unwrap();
+        let clay_deg = clay.heap_angle_rad(1.5).to_degrees();
+        // Culmann at the angle found: the critical height equals the heap's (w/2) tan ψ.
+        let (psi, phi) = (clay.heap_angle_rad(1.5), clay.repose_angle_deg.to_radians());
+        let gamma = clay.loose_density_kg_per_m3() * STANDARD_GRAVITY_M_PER_S2;
+        let critical = 4.0 * clay.loose_cohesion_pa * psi.sin() * phi.cos()
+            / (gamma * (1.0 - (psi - phi).cos()));
+        assert!((critical - 0.75 * psi.tan()).abs() < 1e-6, "{critical}");
+        assert!(clay_deg > 60.0 && clay_deg < 80.0, "{clay_deg}");
+        // Stickier stands steeper; a wider heap less steep.
+        let mut stickier = clay.clone();
+        stickier.loose_cohesion_pa *= 2.0;
+        assert!(stickier.heap_angle_rad(1.5) > psi);
+        assert!(clay.heap_angle_rad(3.0) < psi);
+    }
+
+    #[test]
     fn zelenin_table() {
         let presets = shipped();
         println!(
@@ -1694,6 +1715,17 @@ mod tests {
         );
         let e = error_for("swell_factor = 1.2", "swell_factor = 0.9");
         assert!(e.contains("preset.test.swell_factor"), "{e}");
+        let e = error_for("repose_angle_deg = 33.0", "repose_angle_deg = 75.0");
+        assert!(
+            e.contains("preset.test.repose_angle_deg") && e.contains("[10, 60]"),
+            "{e}"
+        );
+        // Loose soil is not stickier than the bank it was dug from.
+        let e = error_for("loose_cohesion_pa = 0.0", "loose_cohesion_pa = 20000.0");
+        assert!(
+            e.contains("preset.test.loose_cohesion_pa") && e.contains("cohesion_pa"),
+            "{e}"
+        );
         let e = error_for(
             "zelenin_blow_count_max = 4.0",
             "zelenin_blow_count_max = 1.0",
