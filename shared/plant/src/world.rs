@@ -795,6 +795,41 @@ mod tests {
     }
 
     #[test]
+    fn a_bucket_pushed_back_first_slowly_feels_no_bearing_burst() {
+        // The bucket 0.2 m deep in clay, its back shell pushed into the soil: slowly (2 cm/s,
+        // just above the 1 cm/s below which the cut frame holds still) the bearing builds
+        // with the push (2 mm in 0.1 s of its 3 cm), quickly (10 cm/s for 0.4 s) it reaches
+        // the full capacity. It was the full capacity × tanh(v / 1 cm/s) at once: 96 % in the
+        // first milliseconds of the slow push.
+        let bearing_after = |speed_m_s: f64, seconds: f64| {
+            let mut plant = holding(TipPose::new(7.0, -2.2, -2.2), 0.0);
+            let theta = plant.arm().theta();
+            let kinematics = &plant.arm().model.kinematics;
+            let pose = kinematics.forward(&theta);
+            let tip = Point2::new(pose.x_m, pose.z_m);
+            let blade = kinematics.joint_positions(&theta).bucket_pin_m - tip.coords;
+            let line = -blade / blade.norm();
+            let back = Vector2::new(-line.y, line.x);
+            let (mut largest_step, mut last, mut now) = (0.0f64, 0.0, 0.0);
+            plant.step_s = 1e-3;
+            for k in 0..(seconds / 1e-3).round() as usize {
+                let at = tip + back * speed_m_s * k as f64 * 1e-3;
+                let contact = plant.contact_forces(at, back * speed_m_s, 0.0, blade);
+                now = contact.bearing_n.norm();
+                largest_step = largest_step.max(now - last);
+                last = now;
+            }
+            (now, largest_step)
+        };
+        let (full, _) = bearing_after(0.1, 0.4);
+        let (slow, slow_step) = bearing_after(0.02, 0.1);
+        println!("full {full:.0} N, slow after 0.1 s {slow:.0} N, largest step {slow_step:.0} N");
+        assert!(full > 50e3, "the shell bears: {full}");
+        assert!(slow > 0.0 && slow < 0.1 * full, "{slow} of {full}");
+        assert!(slow_step < 0.005 * full, "{slow_step} of {full}");
+    }
+
+    #[test]
     fn the_bucket_shell_meets_the_pipe_too_not_only_the_lip() {
         // The heel (30 % of the way from the lip to the pin) 2 cm inside the pipe's top,
         // the lip beside it in the soil: the pipe pushes on the shell, with a moment.
