@@ -103,11 +103,6 @@ impl OverloadEpisodes {
     pub fn follow(&mut self, on: bool, dt_s: f64) -> bool {
         self.update(on, on, dt_s)
     }
-
-    /// The same for a utilisation (1 = at the limit).
-    pub fn update_ratio(&mut self, ratio: f64, dt_s: f64) -> bool {
-        self.update(ratio >= 1.0, ratio >= OVERLOAD_RELEASE, dt_s)
-    }
 }
 
 /// The overloads of DESIGN §8 and §9: base lift, base drag and relief stall, and the time
@@ -186,8 +181,8 @@ pub struct PlantTruth {
     pub dumped_soil_kg: f64,
     /// Cut depth below the current surface at the tip (0 above ground).
     pub cut_depth_m: f64,
-    /// Tipping moment over the moment the machine's weight holds it with (the larger of
-    /// forward and backward; 1 = at the tipping limit).
+    /// The attachment's, payload's and tip force's tipping moment over the base weight's
+    /// holding moment (the larger of forward and backward; 1 = the base lifts).
     pub lift_ratio: f64,
     /// Horizontal force over what track friction holds (1 = at the sliding limit).
     pub drag_ratio: f64,
@@ -925,16 +920,19 @@ mod tests {
     #[test]
     fn an_overload_hovering_at_its_limit_is_one_episode_and_its_time_counts() {
         let mut o = OverloadEpisodes::default();
+        let at = |o: &mut OverloadEpisodes, ratio: f64| {
+            o.update(ratio >= 1.0, ratio >= OVERLOAD_RELEASE, 1e-3);
+        };
         // Up to the limit, then hovering between 92 % and 101 % for 100 steps, then gone.
-        o.update_ratio(0.5, 1e-3);
+        at(&mut o, 0.5);
         for k in 0..100 {
-            o.update_ratio(if k % 2 == 0 { 1.01 } else { 0.92 }, 1e-3);
+            at(&mut o, if k % 2 == 0 { 1.01 } else { 0.92 });
         }
-        o.update_ratio(0.89, 1e-3);
+        at(&mut o, 0.89);
         assert_eq!(o.episodes, 1);
         assert!((o.seconds - 0.1).abs() < 1e-9, "{}", o.seconds);
         assert!(!o.on);
-        o.update_ratio(1.0, 1e-3);
+        at(&mut o, 1.0);
         assert_eq!(o.episodes, 2, "at the limit again: a new episode");
         let mut all = Overloads::default();
         all.follow([true, true, false], 1e-3);
