@@ -887,8 +887,8 @@ pub struct CutGeometry {
     pub width_m: f64,
     /// Rake angle α of the blade to the surface behind the edge, rad, in (0, π).
     pub rake_angle_rad: f64,
-    /// Surcharge on the surface above the wedge, Pa: soil heaped ahead of and in the
-    /// bucket. See [`SoilPreset::surcharge_pa_from_heap`] and [`surcharge_pa_from_mass`].
+    /// Surcharge on the surface above the wedge, Pa: soil heaped ahead of the lip (not the
+    /// load in the bucket). See [`SoilPreset::surcharge_pa_from_heap`].
     pub surcharge_pa: f64,
     /// Thickness of the blunt cutting lip, m ([`DEFAULT_LIP_THICKNESS_M`]).
     pub lip_thickness_m: f64,
@@ -1076,17 +1076,6 @@ pub fn digging_resistance(
             factors: fee.factors,
         },
     })
-}
-
-/// Surcharge pressure of `mass_kg` of soil spread over `width_m` × `length_m`, Pa
-/// (q = m g / (w L); zero if the area or the mass is not positive).
-pub fn surcharge_pa_from_mass(mass_kg: f64, width_m: f64, length_m: f64) -> f64 {
-    let area_m2 = width_m * length_m;
-    if mass_kg > 0.0 && area_m2 > 0.0 {
-        mass_kg * STANDARD_GRAVITY_M_PER_S2 / area_m2
-    } else {
-        0.0
-    }
 }
 
 /// Weight of the payload, N (m g; zero for a non-positive mass).
@@ -1571,12 +1560,6 @@ mod tests {
         assert_eq!(payload_force_n(1000.0).x, 0.0);
         assert!(payload_force_n(1000.0).y < 0.0);
         assert_eq!(payload_weight_n(-5.0), 0.0);
-        assert!(within(
-            surcharge_pa_from_mass(1000.0, 1.5, 1.0),
-            6537.77,
-            1e-5
-        ));
-        assert_eq!(surcharge_pa_from_mass(1000.0, 0.0, 1.0), 0.0);
     }
 
     #[test]
