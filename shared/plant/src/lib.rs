@@ -4,11 +4,12 @@
 //!
 //! * [`soil`] — soil presets (clay, gravel, sand, from `config/soil.toml`), the Fundamental
 //!   Earthmoving Equation (Reece 1964; McKyes 1985) plus the terms a real bucket adds
-//!   (cutting-lip penetration, surcharge, payload weight), and Zelenin's empirical band to
+//!   (cutting-lip penetration, the heap ahead of the lip as surcharge), the bucket's heap
+//!   by medium (repose angle, Culmann's critical height), and Zelenin's empirical band to
 //!   check them against.
 //! * [`terrain`] — the height profile z(x) in the digging plane, cut by the bucket's
 //!   cutting edge and refilled by spill with exact volume bookkeeping, and the obstacles
-//!   (pipe, boulder) bedded in it with a compliant contact.
+//!   (pipe, boulder) bedded in it, met by the bucket's lip and shell in compliant contact.
 //! * [`machine`], [`base`], [`world`] — the arm's dynamics and hydraulics (on
 //!   `exc-model`), the base that tips and slides when the loads exceed its hold, and the
 //!   plant that joins them with soil and terrain; [`sensors`], [`lidar`] — what the
