@@ -143,6 +143,41 @@ fn recover_refuses_a_file_that_is_not_mcap() {
 }
 
 #[test]
+fn recover_with_a_bad_input_leaves_an_existing_output_untouched() {
+    // Issue 13: `exc recover bad.mcap precious.mcap` truncated precious.mcap to 0 bytes.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, b"definitely not mcap").unwrap();
+    let precious = dir.path().join("precious.mcap");
+    let log = b"\x89MCAP0\r\n a log someone needs".repeat(1000);
+    std::fs::write(&precious, &log).unwrap();
+    let (status, _) = Proc::start_captured(
+        &binary("exc"),
+        &["recover", bad.to_str().unwrap(), precious.to_str().unwrap()],
+        "unused",
+    )
+    .output(Duration::from_secs(10));
+    assert_eq!(status.code(), Some(2));
+    assert_eq!(
+        std::fs::read(&precious).unwrap(),
+        log,
+        "the output is as it was"
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(left.len(), 2, "no partial file beside it: {left:?}");
+    // The same file under two names is refused too, before anything is written.
+    let alias = format!("{}/./precious.mcap", dir.path().display());
+    let (status, _) = Proc::start_captured(
+        &binary("exc"),
+        &["recover", precious.to_str().unwrap(), &alias],
+        "unused",
+    )
+    .output(Duration::from_secs(10));
+    assert_eq!(status.code(), Some(2));
+    assert_eq!(std::fs::read(&precious).unwrap(), log);
+}
+
+#[test]
 fn an_unwritable_log_path_is_a_clear_startup_error() {
     let prefix = unique_prefix("rec-bad");
     let mut recorder = Proc::start(

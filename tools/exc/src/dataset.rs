@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Context;
 use serde_json::json;
 
 use exc_control::ControlConfig;
@@ -156,14 +155,12 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         "samples": samples,
         "skipped": skipped,
     });
-    std::fs::write(&dataset_path, serde_json::to_vec(&dataset)?)
-        .with_context(|| format!("writing {}", dataset_path.display()))?;
+    crate::output::write_bytes(&dataset_path, &serde_json::to_vec(&dataset)?)?;
     let table_path = args.out.join("operators.json");
-    std::fs::write(
+    crate::output::write_bytes(
         &table_path,
-        serde_json::to_vec_pretty(&json!({"operators": table}))?,
-    )
-    .with_context(|| format!("writing {}", table_path.display()))?;
+        &serde_json::to_vec_pretty(&json!({"operators": table}))?,
+    )?;
 
     let experts: Vec<&Sample> = samples
         .iter()
@@ -205,8 +202,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         "exc dataset",
     )
     .map_err(|e| anyhow::anyhow!("the force pattern is unusable: {e}"))?;
-    std::fs::write(&args.pattern_out, text)
-        .with_context(|| format!("writing {}", args.pattern_out.display()))?;
+    crate::output::write_bytes(&args.pattern_out, text.as_bytes())?;
 
     if args.json {
         println!(

@@ -9,6 +9,7 @@ mod dataset;
 mod demos;
 mod experiments;
 mod launch;
+mod output;
 mod parallel;
 mod recover;
 mod report;

@@ -1,8 +1,5 @@
 //! `exc recover IN OUT`.
 
-use std::fs::OpenOptions;
-use std::io::BufWriter;
-use std::os::unix::fs::OpenOptionsExt;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -20,21 +17,23 @@ pub struct Args {
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let bytes = std::fs::read(&args.input)
         .map_err(|e| InputError(format!("cannot read {}: {e}", args.input.display())))?;
-    if args.output == args.input {
+    let same = args.output == args.input
+        || std::fs::canonicalize(&args.output)
+            .is_ok_and(|out| std::fs::canonicalize(&args.input).is_ok_and(|inp| inp == out));
+    if same {
         return Err(InputError("the output must not be the input".into()).into());
     }
-    let file = OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(&args.output)
-        .map_err(|e| InputError(format!("cannot create {}: {e}", args.output.display())))?;
-    let report = exc_record::recover(&bytes, BufWriter::new(file)).map_err(|e| match e {
-        exc_record::LogError::NotMcap(_) => {
-            anyhow::Error::new(InputError(format!("{}: {e}", args.input.display())))
-        }
-        other => anyhow::Error::new(other).context(format!("writing {}", args.output.display())),
+    // Written beside the output and renamed over it only when complete: a bad input
+    // never truncates an existing log.
+    let report = crate::output::write_whole(&args.output, |out| {
+        exc_record::recover(&bytes, out).map_err(|e| match e {
+            exc_record::LogError::NotMcap(_) => {
+                anyhow::Error::new(InputError(format!("{}: {e}", args.input.display())))
+            }
+            other => {
+                anyhow::Error::new(other).context(format!("writing {}", args.output.display()))
+            }
+        })
     })?;
     let status = match &report.truncated {
         Some(reason) => format!("input was truncated ({reason})"),

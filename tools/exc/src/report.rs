@@ -39,12 +39,9 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let markdown = args.out.join("report.md");
-    std::fs::write(&markdown, &report.markdown)
-        .with_context(|| format!("cannot write {}", markdown.display()))?;
+    crate::output::write_bytes(&markdown, report.markdown.as_bytes())?;
     for plot in &report.plots {
-        let path = args.out.join(plot.file);
-        std::fs::write(&path, &plot.svg)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        crate::output::write_bytes(&args.out.join(plot.file), plot.svg.as_bytes())?;
     }
     if let Some(why) = &analysis.truncated {
         tracing::warn!(file = %args.file.display(), reason = %why, "the log is truncated: reported up to its end");

@@ -186,8 +186,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(path) = &args.pattern_out {
         let text = pattern_file(&setup, mode, &profile)?;
-        std::fs::write(path, text)
-            .map_err(|e| input(format!("cannot write {}: {e}", path.display())))?;
+        crate::output::write_bytes(path, text.as_bytes())?;
         eprintln!(
             "wrote the force pattern of this cycle to {}",
             path.display()
