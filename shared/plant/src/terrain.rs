@@ -1457,7 +1457,9 @@ mod tests {
                         let removed = t.cut_below(edge, next).unwrap();
                         prop_assert!(removed >= 0.0 && removed.is_finite());
                         let change = before - t.volume_m3(datum);
-                        prop_assert!((change - removed).abs() <= 1e-9 * removed.max(1e-6), "{change} vs {removed}");
+                        // The change is a difference of two whole volumes: their rounding
+                        // (≈ 1e-16 of each) bounds it, however small the cut.
+                        prop_assert!((change - removed).abs() <= 1e-9 * removed.max(1e-6) + 1e-13 * before.abs(), "{change} vs {removed}");
                         for (k, (new, old)) in t.heights_m().iter().zip(&before_heights).enumerate() {
                             prop_assert!(new.is_finite());
                             prop_assert!(new <= old, "cell {k} raised");
@@ -1476,7 +1478,7 @@ mod tests {
                         let placed = t.deposit(x, x + length, volume).unwrap();
                         prop_assert!(placed >= 0.0 && placed <= volume * (1.0 + 1e-12));
                         let change = t.volume_m3(datum) - before;
-                        prop_assert!((change - placed).abs() <= 1e-9 * placed.max(1e-6), "{change} vs {placed}");
+                        prop_assert!((change - placed).abs() <= 1e-9 * placed.max(1e-6) + 1e-13 * before.abs(), "{change} vs {placed}");
                         total_placed += placed;
                     }
                 }
