@@ -2,7 +2,8 @@
 
 Prints JSON: {"topics": {topic: {"count": n, "schema": name, "encoding": e,
 "first_seq": {source: seq}, "last_seq": {source: seq}, "gaps": n}}, "metadata": {...}}.
-Exits non-zero if the file is not a valid, complete MCAP file with a summary.
+Exits non-zero if the file is not a valid, complete MCAP file with a summary, or a
+chunk CRC does not match.
 """
 
 import json
@@ -14,7 +15,7 @@ from mcap.reader import make_reader
 def main(path):
     topics = {}
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
+        reader = make_reader(stream, validate_crcs=True)
         summary = reader.get_summary()
         if summary is None:
             raise SystemExit(f"{path}: no summary section (not finished or recovered)")

@@ -239,3 +239,123 @@ fn a_recorder_that_falls_behind_counts_what_it_lost() {
         assert!(python["topics"]["/machine_state"]["gaps"].as_u64().unwrap() > 0);
     }
 }
+
+/// Bytes of the chunk records of an MCAP file: (offset, body length).
+fn chunks_of(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut pos = 8;
+    while pos + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        if bytes[pos] == 0x06 {
+            out.push((pos, len));
+        }
+        if bytes[pos] == 0x0f {
+            break;
+        }
+        pos += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn a_damaged_chunk_is_reported_and_recovery_keeps_everything_else() {
+    // Issue 13: a flipped byte passed `exc report` without a word and `exc recover` wrote
+    // fresh CRCs over it; a damaged chunk length lost every later chunk.
+    let prefix = unique_prefix("rec-damage");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("clean.mcap");
+    let mut recorder = recorder_following(&prefix, &out);
+    let count = 3_000u64;
+    let mut publisher = Proc::start(
+        &binary("exc-demo-publisher"),
+        &["--rate-hz", "1000", "--count", &count.to_string()],
+        &prefix,
+    );
+    assert!(
+        publisher
+            .wait_for(Duration::from_secs(60))
+            .unwrap()
+            .success()
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    recorder.signal(libc::SIGTERM);
+    assert!(
+        recorder
+            .wait_for(Duration::from_secs(10))
+            .unwrap()
+            .success()
+    );
+    let clean = std::fs::read(&out).unwrap();
+    let chunks = chunks_of(&clean);
+    assert!(chunks.len() >= 4, "{} chunks", chunks.len());
+
+    for (what, damage) in [("flipped byte", 0usize), ("chunk length", 1)] {
+        let mut bytes = clean.clone();
+        let (offset, len) = chunks[if damage == 0 { 2 } else { 0 }];
+        if damage == 0 {
+            bytes[offset + 9 + len - 40] ^= 0x04;
+        } else {
+            bytes[offset + 1..offset + 9].copy_from_slice(&(len as u64 * 3).to_le_bytes());
+        }
+        let damaged = dir.path().join(format!("damaged-{damage}.mcap"));
+        std::fs::write(&damaged, &bytes).unwrap();
+
+        let report = dir.path().join(format!("report-{damage}"));
+        let output = exc_system_tests::exc(&[
+            "report",
+            damaged.to_str().unwrap(),
+            "--out",
+            report.to_str().unwrap(),
+        ]);
+        assert!(
+            output.status.success(),
+            "{what}: exc report {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let markdown = std::fs::read_to_string(report.join("report.md")).unwrap();
+        assert!(
+            markdown.contains("The log is damaged"),
+            "{what}: {markdown}"
+        );
+        let at = offset + damage; // a damaged length is named at its field
+        assert!(
+            markdown.contains(&format!("bytes {at}..")),
+            "{what}: {markdown}"
+        );
+
+        let fixed = dir.path().join(format!("fixed-{damage}.mcap"));
+        let stdout = exc_system_tests::exc_ok(&[
+            "recover",
+            damaged.to_str().unwrap(),
+            fixed.to_str().unwrap(),
+        ]);
+        assert!(
+            stdout.contains("1 damaged stretch(es) dropped"),
+            "{what}: {stdout}"
+        );
+        let read = exc_record::read_log(&std::fs::read(&fixed).unwrap()).unwrap();
+        assert!(read.damage.is_empty() && read.truncated.is_none());
+        let states = read.topic("/machine_state").count() as u64;
+        if damage == 0 {
+            assert!(
+                states < count && states > count * 2 / 3,
+                "{what}: {states} of {count} states kept, only the damaged chunk lost"
+            );
+        } else {
+            assert_eq!(states, count, "{what}: the chunk is read by its contents");
+        }
+        if let Some(python) = python_read(&fixed) {
+            assert_eq!(python["topics"]["/machine_state"]["count"], states);
+        }
+    }
+    if python_read(&out).is_some() {
+        // The independent reader with CRC checks rejects the flipped byte too.
+        let script = exc_system_tests::workspace().join("tests/python/read_mcap.py");
+        let output = std::process::Command::new("python3")
+            .arg(script)
+            .arg(dir.path().join("damaged-0.mcap"))
+            .output()
+            .unwrap();
+        assert!(!output.status.success(), "python accepted a damaged chunk");
+    }
+}

@@ -51,6 +51,8 @@ pub struct LogSeries {
     pub metadata: BTreeMap<String, String>,
     /// Why the log ended early, if it did (what was read before is used).
     pub truncated: Option<String>,
+    /// The stretches of the log that could not be read (skipped).
+    pub damage: Vec<exc_record::Damage>,
 }
 
 fn ns_to_s(ns: u64) -> f64 {
@@ -107,6 +109,7 @@ pub fn read_series(bytes: &[u8]) -> Result<LogSeries, LearnError> {
         return Err(LearnError::Input(bad));
     }
     series.truncated = summary.truncated;
+    series.damage = summary.damage;
     series.metadata = summary
         .channel_metadata
         .get(&state_topic)

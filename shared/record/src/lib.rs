@@ -7,8 +7,10 @@
 //!   only by [`McapLog::finish`], together with a metadata record `exc.recorder` that holds
 //!   the received and dropped counts per channel.
 //! * [`read_log`] reads a log back, also one cut short by a crash or a full disk; it says
-//!   where it stopped and why.
-//! * [`recover`] rewrites a truncated log into a complete, indexed one that every MCAP
+//!   where it stopped and why. Every chunk's CRC is checked: a damaged chunk is named
+//!   ([`Damage`]: offset, time range, messages lost per topic) and skipped, and reading
+//!   goes on at the next readable record.
+//! * [`recover`] rewrites a truncated or damaged log into a complete, indexed one that every MCAP
 //!   reader accepts (`exc recover`).
 //!
 //! What this crate is not: it does not subscribe to anything (the recorder process does)
@@ -27,10 +29,12 @@
 //! ```
 
 mod read;
+mod scan;
 mod schema;
 mod write;
 
 pub use read::{LogMessage, LogSummary, ReadLog, RecoverReport, read_log, recover, visit_log};
+pub use scan::Damage;
 pub use schema::decode_cloud;
 pub use write::{ChannelCounts, McapLog, RECORDER_METADATA, topic_of};
 

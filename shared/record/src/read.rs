@@ -3,9 +3,8 @@
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
-use mcap::read::Options;
-
 use crate::LogError;
+use crate::scan::{Damage, Item, walk};
 
 /// One message of a log.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +29,9 @@ pub struct ReadLog {
     /// Why reading stopped before the end, if it did (a crash or a full disk leaves the
     /// last chunk unfinished).
     pub truncated: Option<String>,
+    /// The stretches that could not be read (a chunk whose CRC fails, a damaged length),
+    /// each skipped.
+    pub damage: Vec<Damage>,
 }
 
 impl ReadLog {
@@ -49,61 +51,45 @@ fn check_magic(bytes: &[u8]) -> Result<(), LogError> {
     Ok(())
 }
 
-/// Reads every message and metadata record of `bytes`, stopping cleanly at a truncation.
+/// Reads every message and metadata record of `bytes`, stopping cleanly at a truncation
+/// and reading on past a damaged chunk (which [`ReadLog::damage`] names).
 pub fn read_log(bytes: &[u8]) -> Result<ReadLog, LogError> {
     check_magic(bytes)?;
     let mut log = ReadLog::default();
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| LogError::NotMcap(e.to_string()))?;
-    for message in stream {
-        match message {
-            Ok(message) => {
-                let json = serde_json::from_slice(&message.data).unwrap_or_else(|error| {
+    let mut messages = Vec::new();
+    let mut metadata = BTreeMap::new();
+    let walked = walk(bytes, |item| {
+        match item {
+            Item::Message {
+                channel,
+                header,
+                data,
+            } => {
+                let json = serde_json::from_slice(data).unwrap_or_else(|error| {
                     serde_json::Value::String(format!("undecodable JSON: {error}"))
                 });
-                log.messages.push(LogMessage {
-                    topic: message.channel.topic.clone(),
-                    schema: message
-                        .channel
+                messages.push(LogMessage {
+                    topic: channel.topic.clone(),
+                    schema: channel
                         .schema
                         .as_ref()
                         .map(|s| s.name.clone())
                         .unwrap_or_default(),
-                    log_time_ns: message.log_time,
+                    log_time_ns: header.log_time,
                     json,
                 });
             }
-            Err(error) => {
-                log.truncated = Some(error.to_string());
-                break;
-            }
-        }
-    }
-    log.metadata = read_metadata(bytes, &mut log.truncated)?;
-    Ok(log)
-}
-
-/// The metadata records of `bytes`; a truncation sets `truncated` (if not set yet).
-fn read_metadata(
-    bytes: &[u8],
-    truncated: &mut Option<String>,
-) -> Result<BTreeMap<String, BTreeMap<String, String>>, LogError> {
-    let mut metadata = BTreeMap::new();
-    let reader = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| LogError::NotMcap(e.to_string()))?;
-    for record in reader {
-        match record {
-            Ok(mcap::records::Record::Metadata(m)) => {
+            Item::Metadata(m) => {
                 metadata.insert(m.name, m.metadata);
             }
-            Ok(_) => {}
-            Err(error) => {
-                truncated.get_or_insert_with(|| error.to_string());
-                break;
-            }
         }
-    }
-    Ok(metadata)
+        Ok(())
+    })?;
+    log.messages = messages;
+    log.metadata = metadata;
+    log.truncated = walked.truncated;
+    log.damage = walked.damage;
+    Ok(log)
 }
 
 /// What [`visit_log`] found besides the messages.
@@ -115,6 +101,8 @@ pub struct LogSummary {
     pub channel_metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Why reading stopped before the end, if it did.
     pub truncated: Option<String>,
+    /// The stretches that could not be read, each skipped.
+    pub damage: Vec<Damage>,
 }
 
 /// Streams the messages of `bytes` in file order to `visit(topic, log_time_ns, data)`
@@ -126,26 +114,30 @@ pub fn visit_log(
 ) -> Result<LogSummary, LogError> {
     check_magic(bytes)?;
     let mut summary = LogSummary::default();
-    let stream = mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| LogError::NotMcap(e.to_string()))?;
-    for message in stream {
-        match message {
-            Ok(message) => {
-                let topic = &message.channel.topic;
-                if !summary.channel_metadata.contains_key(topic) {
-                    summary
-                        .channel_metadata
-                        .insert(topic.clone(), message.channel.metadata.clone());
+    let mut metadata = BTreeMap::new();
+    let mut channel_metadata = BTreeMap::new();
+    let walked = walk(bytes, |item| {
+        match item {
+            Item::Message {
+                channel,
+                header,
+                data,
+            } => {
+                if !channel_metadata.contains_key(&channel.topic) {
+                    channel_metadata.insert(channel.topic.clone(), channel.metadata.clone());
                 }
-                visit(topic, message.log_time, &message.data);
+                visit(&channel.topic, header.log_time, data);
             }
-            Err(error) => {
-                summary.truncated = Some(error.to_string());
-                break;
+            Item::Metadata(m) => {
+                metadata.insert(m.name, m.metadata);
             }
         }
-    }
-    summary.metadata = read_metadata(bytes, &mut summary.truncated)?;
+        Ok(())
+    })?;
+    summary.metadata = metadata;
+    summary.channel_metadata = channel_metadata;
+    summary.truncated = walked.truncated;
+    summary.damage = walked.damage;
     Ok(summary)
 }
 
@@ -162,6 +154,8 @@ pub struct RecoverReport {
     pub truncated: Option<String>,
     /// Last log time copied.
     pub last_log_time_ns: Option<u64>,
+    /// The stretches of the input that could not be read and were dropped.
+    pub damage: Vec<Damage>,
 }
 
 /// Copies every readable schema, channel, message and metadata record of `input` into a
@@ -176,74 +170,66 @@ pub fn recover<W: Write + Seek>(input: &[u8], out: W) -> Result<RecoverReport, L
         .map_err(LogError::Write)?;
     let mut report = RecoverReport::default();
     let mut channel_ids: BTreeMap<u16, u16> = BTreeMap::new();
-    let stream = mcap::MessageStream::new_with_options(input, Options::IgnoreEndMagic.into())
-        .map_err(|e| LogError::NotMcap(e.to_string()))?;
-    for message in stream {
-        let message = match message {
-            Ok(message) => message,
-            Err(error) => {
-                report.truncated = Some(error.to_string());
-                break;
-            }
-        };
-        let channel = &message.channel;
-        let id = match channel_ids.get(&channel.id) {
-            Some(id) => *id,
-            None => {
-                let schema_id = match &channel.schema {
-                    Some(schema) => writer
-                        .add_schema(&schema.name, &schema.encoding, &schema.data)
-                        .map_err(LogError::Write)?,
-                    None => 0,
+    let walked = walk(input, |item| {
+        match item {
+            Item::Message {
+                channel,
+                header,
+                data,
+            } => {
+                let id = match channel_ids.get(&channel.id) {
+                    Some(id) => *id,
+                    None => {
+                        let schema_id = match &channel.schema {
+                            Some(schema) => writer
+                                .add_schema(&schema.name, &schema.encoding, &schema.data)
+                                .map_err(LogError::Write)?,
+                            None => 0,
+                        };
+                        let id = writer
+                            .add_channel(
+                                schema_id,
+                                &channel.topic,
+                                &channel.message_encoding,
+                                &channel.metadata,
+                            )
+                            .map_err(LogError::Write)?;
+                        channel_ids.insert(channel.id, id);
+                        report.channels += 1;
+                        id
+                    }
                 };
-                let id = writer
-                    .add_channel(
-                        schema_id,
-                        &channel.topic,
-                        &channel.message_encoding,
-                        &channel.metadata,
+                writer
+                    .write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: id,
+                            ..*header
+                        },
+                        data,
                     )
                     .map_err(LogError::Write)?;
-                channel_ids.insert(channel.id, id);
-                report.channels += 1;
-                id
+                report.messages += 1;
+                report.last_log_time_ns = Some(header.log_time);
             }
-        };
-        writer
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: id,
-                    sequence: message.sequence,
-                    log_time: message.log_time,
-                    publish_time: message.publish_time,
-                },
-                &message.data,
-            )
-            .map_err(LogError::Write)?;
-        report.messages += 1;
-        report.last_log_time_ns = Some(message.log_time);
-    }
-    let reader = mcap::read::LinearReader::new_with_options(input, Options::IgnoreEndMagic.into())
-        .map_err(|e| LogError::NotMcap(e.to_string()))?;
-    for record in reader {
-        match record {
-            Ok(mcap::records::Record::Metadata(metadata)) => {
+            Item::Metadata(metadata) => {
                 writer.write_metadata(&metadata).map_err(LogError::Write)?;
                 report.metadata += 1;
             }
-            Ok(_) => {}
-            Err(error) => {
-                report.truncated.get_or_insert_with(|| error.to_string());
-                break;
-            }
         }
-    }
+        Ok(())
+    })?;
+    report.truncated = walked.truncated;
+    report.damage = walked.damage;
     let mut recovery = BTreeMap::new();
     recovery.insert("messages".to_owned(), report.messages.to_string());
     recovery.insert(
         "truncated".to_owned(),
         report.truncated.clone().unwrap_or_else(|| "no".to_owned()),
     );
+    recovery.insert("damaged".to_owned(), report.damage.len().to_string());
+    for (i, damage) in report.damage.iter().enumerate() {
+        recovery.insert(format!("damage.{i}"), damage.to_string());
+    }
     writer
         .write_metadata(&mcap::records::Metadata {
             name: "exc.recovery".to_owned(),

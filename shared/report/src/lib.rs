@@ -122,6 +122,8 @@ pub struct Analysis {
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Why reading stopped before the end, if it did.
     pub truncated: Option<String>,
+    /// The stretches of the log that could not be read (skipped, everything else read).
+    pub damage: Vec<exc_record::Damage>,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
     /// Duration from the first to the last message (s).
@@ -247,6 +249,7 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
     };
     a.metadata = summary.metadata;
     a.truncated = summary.truncated;
+    a.damage = summary.damage;
     a.duration_s = (last_ns - start) as f64 * 1e-9;
     let profile = |(t, points): (f64, Vec<exc_messages::LidarPoint>)| {
         (t, exc_terrain::profile(&points, strip).0)
@@ -742,6 +745,18 @@ pub fn render(a: &Analysis, title: &str) -> Result<Report, ReportError> {
             "**The log is truncated** (it ends at {:.2} s: {why}); everything below is up to there.\n\n",
             a.duration_s
         ));
+    }
+    if !a.damage.is_empty() {
+        let lost: u64 = a.damage.iter().map(exc_record::Damage::lost_messages).sum();
+        md.push_str(&format!(
+            "**The log is damaged**: {} stretch(es) could not be read and were skipped \
+             ({lost} messages known lost); everything else is reported.\n\n",
+            a.damage.len()
+        ));
+        for damage in &a.damage {
+            md.push_str(&format!("- {damage}\n"));
+        }
+        md.push('\n');
     }
     md.push_str(&format!("{:.2} s of log", a.duration_s));
     // The recorder's own record describes the recorder (its clock is its loop's), not

@@ -73,6 +73,7 @@ struct FileResult {
     samples: Vec<Sample>,
     skipped: Vec<(f64, String)>,
     truncated: Option<String>,
+    damage: Vec<exc_record::Damage>,
 }
 
 /// Runs `exc dataset`.
@@ -118,6 +119,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 samples,
                 skipped,
                 truncated: series.truncated,
+                damage: series.damage,
             })
         })();
         (file.clone(), result)
@@ -126,6 +128,12 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let mut skipped = Vec::new();
     for (file, result) in per_file {
         let result = result?;
+        for damage in &result.damage {
+            tracing::warn!(
+                "{}: damaged ({damage}); that stretch is skipped, the rest used",
+                file.display()
+            );
+        }
         if let Some(why) = &result.truncated {
             tracing::warn!(
                 "{}: truncated ({why}); the cycles before it are used",

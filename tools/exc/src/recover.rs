@@ -35,10 +35,30 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             }
         })
     })?;
-    let status = match &report.truncated {
+    for damage in &report.damage {
+        tracing::warn!(input = %args.input.display(), %damage, "dropped a stretch that could not be read");
+    }
+    let mut status = match &report.truncated {
         Some(reason) => format!("input was truncated ({reason})"),
         None => "input was complete".to_owned(),
     };
+    if !report.damage.is_empty() {
+        let lost: u64 = report
+            .damage
+            .iter()
+            .map(exc_record::Damage::lost_messages)
+            .sum();
+        status = format!(
+            "{status}; {} damaged stretch(es) dropped ({lost} messages known lost): {}",
+            report.damage.len(),
+            report
+                .damage
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+    }
     println!(
         "recovered {} messages on {} channels and {} metadata records into {}; {}",
         report.messages,

@@ -43,6 +43,9 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     for plot in &report.plots {
         crate::output::write_bytes(&args.out.join(plot.file), plot.svg.as_bytes())?;
     }
+    for damage in &analysis.damage {
+        tracing::warn!(file = %args.file.display(), %damage, "the log is damaged: this stretch was skipped");
+    }
     if let Some(why) = &analysis.truncated {
         tracing::warn!(file = %args.file.display(), reason = %why, "the log is truncated: reported up to its end");
     }
