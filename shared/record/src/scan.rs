@@ -316,21 +316,7 @@ pub(crate) fn walk(
                         Ok((_, records)) => {
                             indexes_of = None;
                             for record in &records {
-                                match record {
-                                    Record::Message { header, data } => {
-                                        match known.channels.get(&header.channel_id) {
-                                            Some(channel) => each(Item::Message {
-                                                channel,
-                                                header,
-                                                data,
-                                            })?,
-                                            None => {
-                                                orphan(&mut walked, header, &known, pos, end);
-                                            }
-                                        }
-                                    }
-                                    other => known.add(other),
-                                }
+                                take(record, &mut known, &mut walked, (pos, end), &mut each)?;
                             }
                             Ok(())
                         }
@@ -372,18 +358,7 @@ pub(crate) fn walk(
                         match mcap::parse_record(opcode, body) {
                             Ok(record) => {
                                 let record = record.into_owned();
-                                if let Record::Message { header, data } = &record {
-                                    match known.channels.get(&header.channel_id) {
-                                        Some(channel) => each(Item::Message {
-                                            channel,
-                                            header,
-                                            data,
-                                        })?,
-                                        None => orphan(&mut walked, header, &known, pos, end),
-                                    }
-                                } else {
-                                    known.add(&record);
-                                }
+                                take(&record, &mut known, &mut walked, (pos, end), &mut each)?;
                                 Ok(())
                             }
                             Err(e) => Err((format!("a record that does not parse: {e}"), None)),
@@ -463,6 +438,34 @@ pub(crate) fn walk(
         ));
     }
     Ok(walked)
+}
+
+/// A schema or channel definition is kept, a message handed on (or counted lost when its
+/// channel's definition is).
+fn take(
+    record: &Record<'static>,
+    known: &mut Definitions,
+    walked: &mut Walked,
+    (pos, end): (usize, usize),
+    each: &mut impl FnMut(Item<'_>) -> Result<(), LogError>,
+) -> Result<(), LogError> {
+    match record {
+        Record::Message { header, data } => match known.channels.get(&header.channel_id) {
+            Some(channel) => each(Item::Message {
+                channel,
+                header,
+                data,
+            }),
+            None => {
+                orphan(walked, header, known, pos, end);
+                Ok(())
+            }
+        },
+        other => {
+            known.add(other);
+            Ok(())
+        }
+    }
 }
 
 /// A message whose channel's definition was lost (in a damaged chunk, with no summary).
