@@ -785,3 +785,91 @@ fn the_planner_stops_lowering_the_plan_at_its_depth_limit() {
         (0, exc_messages::CyclePhase::Done)
     );
 }
+
+/// The set on the wall clock, as `exc run` starts it by default.
+fn start_realtime_set(prefix: &str, config: &str) -> Vec<Proc> {
+    let realtime = ["--config", config, "--clock", "realtime"];
+    let controller = [&realtime[..], &["--taught-pattern"]].concat();
+    let sim = [&realtime[..], &["--scenario", "flat-clay"]].concat();
+    vec![
+        Proc::start(&binary("exc-supervisor"), &realtime, prefix),
+        Proc::start(
+            &binary("exc-planner"),
+            &["--config", config, "--taught"],
+            prefix,
+        ),
+        Proc::start(&binary("exc-controller"), &controller, prefix),
+        Proc::start(&binary("exc-sensor-driver"), &realtime, prefix),
+        Proc::start(&binary("exc-sim"), &sim, prefix),
+    ]
+}
+
+#[test]
+fn a_frozen_controllers_backlog_is_not_followed_and_a_frozen_supervisor_says_so() {
+    // Issue 13, findings 4 and 5: after SIGSTOP of the controller for 200 ms the driver
+    // followed 197 enabled frames answering states up to 200 ms old; a supervisor
+    // stopped for 200 ms halted with "stale_state (200.8 ms old)".
+    let prefix = unique_prefix("freeze");
+    let config = workspace().join("config");
+    let config = config.to_str().unwrap();
+    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let controller_status = bus.subscriber(&channels::CONTROLLER_STATUS).unwrap();
+    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
+    let procs = start_realtime_set(&prefix, config);
+    let (supervisor, controller) = (&procs[0], &procs[2]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(Instant::now() < deadline, "the set did not start digging");
+        if let Some(s) = controller_status.latest().unwrap()
+            && s.phase == exc_messages::CyclePhase::Digging
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    controller.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(200));
+    while to_machine.receive().unwrap().is_some() {}
+    let resumed_ns = exc_bus::monotonic_ns();
+    controller.signal(libc::SIGCONT);
+    let (mut followed, mut stale_followed) = (0, 0);
+    let watch = Instant::now();
+    while watch.elapsed() < Duration::from_millis(300) {
+        while let Some(batch) = to_machine.receive().unwrap() {
+            if !is_stop(&dbc, &batch) {
+                followed += 1;
+                // The frame carries the stamp of the state its command answers.
+                if batch.header.stamp_ns + 3_000_000 < resumed_ns {
+                    stale_followed += 1;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    println!("after a 200 ms freeze: {followed} frames followed, {stale_followed} on old states");
+    assert_eq!(
+        stale_followed, 0,
+        "frames followed on states from the freeze"
+    );
+    assert!(
+        followed > 50,
+        "the machine follows again after the freeze: {followed}"
+    );
+    let status = statuses.latest().unwrap().unwrap();
+    assert_eq!(status.state, SupervisorState::Enabled, "{status:?}");
+
+    supervisor.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(200));
+    let resumed = Instant::now();
+    supervisor.signal(libc::SIGCONT);
+    let (halted, detected, _) = halt_and_stop(&statuses, &to_machine, resumed, true);
+    println!(
+        "a supervisor stopped for 200 ms: {:?} ({}) after {:.1} ms",
+        halted.halt_reason,
+        halted.halt_detail.as_str(),
+        detected.as_secs_f64() * 1e3
+    );
+    assert_eq!(halted.halt_reason, HaltReason::SupervisorOverrun);
+}

@@ -173,7 +173,25 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
             }
             if wake.is(&on_state) {
-                while let Some(state) = states.receive()? {
+                // In realtime a controller that wakes up with a backlog (it was frozen or
+                // not scheduled) answers only the newest state: the older ones are past.
+                let mut backlog = Vec::new();
+                if lockstep_run {
+                    while let Some(state) = states.receive()? {
+                        backlog.push(state);
+                    }
+                } else {
+                    let before = states.received();
+                    backlog.extend(states.latest()?);
+                    let skipped = states.received() - before;
+                    if skipped > 1 {
+                        tracing::warn!(
+                            skipped = skipped - 1,
+                            "woke up behind: answering only the newest state"
+                        );
+                    }
+                }
+                for state in backlog {
                     let stamp_ns = state.header.stamp_ns;
                     if lockstep_run {
                         // A step offered again gets the same answer, not a second step.

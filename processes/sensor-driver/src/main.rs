@@ -13,8 +13,10 @@
 //!   stays fresh, so a dead controller leaves the machine stopped, not on its last
 //!   reference.
 //!
-//! Lease and command ages are measured on the run's clock at reception: CLOCK_MONOTONIC
-//! in realtime, machine time (the newest state stamp) in lockstep. The frames sent to the
+//! Lease and command ages are measured on the run's clock from the earlier of stamp and
+//! reception: CLOCK_MONOTONIC in realtime, machine time (the newest state stamp) in
+//! lockstep; a command answering a state more than its maximum age older than the newest
+//! state is not followed either. The frames sent to the
 //! simulator carry the stamp of the state they answer (the lockstep simulator steps on
 //! it). In lockstep the machine waits for the loop, so a command that finds no lease
 //! covering its step (or the supervisor still starting) waits for the supervisor's next
@@ -36,7 +38,7 @@ use exc_can::{
     ActuatorConfig, ActuatorWriter, Batch, CandumpReplay, Dbc, Decision, FrameSource, ReplayConfig,
     SocketCanSource, StateDecoder, StateDecoderConfig, StopReason,
 };
-use exc_messages::{CanFrameBatch, Header, JointCommand, MachineState, Name, channels};
+use exc_messages::{CanFrameBatch, Header, MachineState, Name, channels};
 
 /// How long, in lockstep, a command waits for a lease covering its step before the step
 /// is answered with a stop frame: the supervisor's heartbeat deadline (config/
@@ -246,22 +248,25 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                     if state.valid.joints {
                         out.writer.set_measured(state.joint_angle_rad);
                     }
+                    out.writer.set_state_stamp(stamp_ns);
                     last_state_stamp = stamp_ns;
                     last_state = Some(state);
                 }
             }
             if wake.is(&on_command) {
-                while let Some(command) = commands.receive()? {
+                // In realtime a backlog (a driver that was not scheduled) is answered by
+                // its newest command alone; in lockstep every step is answered.
+                let mut backlog = Vec::new();
+                if lockstep_run {
+                    while let Some(command) = commands.receive()? {
+                        backlog.push(command);
+                    }
+                } else {
+                    backlog.extend(commands.latest()?);
+                }
+                for command in backlog {
                     let now = clock.now_ns();
-                    // Ages on the driver's clock (see the module docs).
-                    let received = JointCommand {
-                        header: Header {
-                            stamp_ns: now,
-                            ..command.header
-                        },
-                        ..command
-                    };
-                    out.writer.set_command(&received, now);
+                    out.writer.set_command(&command, now);
                     last_command_ns = now;
                     // In lockstep a step is followed only under a lease judged on it.
                     let stamp_ns = command.header.stamp_ns;
@@ -302,6 +307,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                             if state.valid.joints {
                                 out.writer.set_measured(state.joint_angle_rad);
                             }
+                            out.writer.set_state_stamp(stamp_ns);
                             last_state_stamp = stamp_ns;
                         }
                     }

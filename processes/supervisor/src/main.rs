@@ -20,7 +20,7 @@ use clap::Parser;
 
 use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
 use exc_messages::{Name, SupervisorAction, SupervisorState, channels};
-use exc_supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, parse_mode};
+use exc_supervisor::{MachineClock, MachineRange, Supervisor, SupervisorConfig, parse_mode};
 
 /// How often the critical processes' pids are checked.
 const NODE_CHECK: Duration = Duration::from_millis(100);
@@ -56,15 +56,21 @@ fn load(args: &Args) -> anyhow::Result<Supervisor> {
     }
     let params = exc_model::MachineParams::load(args.config.join("excavator.toml"))?;
     let limits = exc_model::JointLimits::from_params(&params);
-    let joints = JointRange {
+    let cylinders = exc_model::Cylinders::from_params(&params);
+    let machine = MachineRange {
         min_rad: limits.min_rad.into(),
         max_rad: limits.max_rad.into(),
+        max_force_n: cylinders
+            .cylinders
+            .iter()
+            .map(|c| c.force_limits_n(cylinders.relief_pressure_pa).1)
+            .fold(0.0, f64::max),
     };
     let clock = match args.clock {
         ClockMode::Realtime => MachineClock::Realtime,
         ClockMode::Lockstep => MachineClock::Lockstep,
     };
-    Ok(Supervisor::new(config, joints)
+    Ok(Supervisor::new(config, machine)
         .with_context(|| format!("{}", path.display()))?
         .with_clock(clock))
 }
@@ -100,6 +106,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
             let now = monotonic_ns();
+            supervisor.on_wake(now);
             if wake.is(&on_heartbeat) {
                 while let Some(h) = heartbeats.receive()? {
                     if let Some(i) = critical.iter().position(|c| c == h.header.source.as_str()) {

@@ -14,7 +14,7 @@
 //! | the latest lease is `enabled` (a halt is an explicit stop) | [`LeaseDisabled`](StopReason::LeaseDisabled) |
 //! | `now_ns` < the lease's `valid_until_ns`, clamped to `max_lease_horizon_ns` after the lease was stamped or received, whichever is earlier | [`LeaseExpired`](StopReason::LeaseExpired) |
 //! | a command has been received | [`NoCommand`](StopReason::NoCommand) |
-//! | the command is at most `command_max_age_ns` old (age from the earlier of its stamp and its reception) | [`StaleCommand`](StopReason::StaleCommand) |
+//! | the command is at most `command_max_age_ns` old (age from the earlier of its stamp and its reception), and answers a state at most `command_max_age_ns` older than the newest ([`ActuatorWriter::set_state_stamp`]) | [`StaleCommand`](StopReason::StaleCommand) |
 //! | the command is not `hold` | [`Hold`](StopReason::Hold) |
 //! | the three angle references are finite | [`NotFinite`](StopReason::NotFinite) |
 //! | the three angle references are inside the DBC's `[min\|max]` | [`OutOfRange`](StopReason::OutOfRange) |
@@ -225,6 +225,8 @@ struct Command {
     angle_ref_rad: [f64; 3],
     /// The earlier of the command's stamp and its reception.
     since_ns: u64,
+    /// The stamp of the machine state it answers.
+    answers_ns: u64,
 }
 
 /// Builds every `ActuatorCommand` frame; see the [module](crate::actuator) docs.
@@ -238,6 +240,8 @@ pub struct ActuatorWriter {
     lease: Option<Lease>,
     command: Option<Command>,
     measured_rad: Option<[f64; 3]>,
+    /// The newest machine state's stamp.
+    newest_state_ns: Option<u64>,
     last_followed_rad: Option<[f64; 3]>,
     /// Free running; the codec takes it modulo the counter's range (16), which divides
     /// 256, so wrapping keeps the sequence.
@@ -295,6 +299,7 @@ impl ActuatorWriter {
             lease: None,
             command: None,
             measured_rad: None,
+            newest_state_ns: None,
             last_followed_rad: None,
             counter: 0,
             fallback_stop,
@@ -337,7 +342,15 @@ impl ActuatorWriter {
             hold: command.hold,
             angle_ref_rad: command.joint_angle_ref_rad,
             since_ns: command.header.stamp_ns.min(received_ns),
+            answers_ns: command.header.stamp_ns,
         });
+    }
+
+    /// The stamp of the newest machine state published: a command answering a state more
+    /// than `command_max_age_ns` older than it is stale, however recently it arrived (a
+    /// controller that wakes up after a freeze with a backlog is not followed on it).
+    pub fn set_state_stamp(&mut self, stamp_ns: u64) {
+        self.newest_state_ns = Some(self.newest_state_ns.map_or(stamp_ns, |s| s.max(stamp_ns)));
     }
 
     /// The last measured joint angles `[boom, arm, bucket]`, rad: the references of stop
@@ -406,7 +419,12 @@ impl ActuatorWriter {
         }
         let command = self.command.ok_or(StopReason::NoCommand)?;
         // A command stamped after `now_ns` (a clock stepped back) counts as age 0.
-        if now_ns.saturating_sub(command.since_ns) > self.config.command_max_age_ns {
+        let behind_ns = self
+            .newest_state_ns
+            .map_or(0, |newest| newest.saturating_sub(command.answers_ns));
+        if now_ns.saturating_sub(command.since_ns) > self.config.command_max_age_ns
+            || behind_ns > self.config.command_max_age_ns
+        {
             return Err(StopReason::StaleCommand);
         }
         if command.hold {
@@ -617,6 +635,27 @@ mod tests {
             Decision::Stop(StopReason::StaleCommand)
         );
         assert_eq!(writer.stats().stale_command, 2);
+    }
+
+    #[test]
+    fn a_command_answering_a_state_far_behind_the_newest_is_stale() {
+        // Issue 13: a controller frozen for 200 ms answered its backlog of old states in
+        // a burst on waking, and each answer was followed (its age was counted from its
+        // reception). On a clock where reception says nothing (the answer arrives "now"),
+        // the newest state decides.
+        let dbc = dbc();
+        let mut writer = following(&dbc);
+        writer.set_state_stamp(200 * MS);
+        writer.set_command(&command(10 * MS, REFS), 0);
+        assert_eq!(writer.frame(0).1, Decision::Stop(StopReason::StaleCommand));
+        // Exactly the maximum age behind still follows; the newest state's answer too.
+        writer.set_command(&command(197 * MS, REFS), 0);
+        assert_eq!(writer.frame(0).1, Decision::Follow);
+        writer.set_command(&command(200 * MS, REFS), 0);
+        assert_eq!(writer.frame(0).1, Decision::Follow);
+        // An older state stamp never moves the newest back.
+        writer.set_state_stamp(5 * MS);
+        assert_eq!(writer.frame(0).1, Decision::Follow);
     }
 
     #[test]

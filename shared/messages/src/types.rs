@@ -459,6 +459,9 @@ pub enum HaltReason {
     JointLimit,
     /// An operator or tool asked for a stop.
     Requested,
+    /// The supervisor's own loop did not run for longer than the state deadline (it was
+    /// stopped or starved): what it would measure next is its own lateness.
+    SupervisorOverrun,
 }
 
 /// Published by the supervisor at a fixed rate and on every change.

@@ -19,7 +19,7 @@
 
 mod supervisor;
 
-pub use supervisor::{JointRange, MachineClock, Supervisor, SupervisorConfig, SupervisorOutput};
+pub use supervisor::{MachineClock, MachineRange, Supervisor, SupervisorConfig, SupervisorOutput};
 
 use exc_messages::{
     ForceEstimate, HaltReason, Header, Name, SupervisorMode, SupervisorState, SupervisorStatus,
@@ -40,6 +40,14 @@ pub enum SupervisorError {
         value: f64,
         /// What is allowed.
         allowed: &'static str,
+    },
+    /// A setting that cannot mean what a supervisor of this machine needs.
+    #[error("`{key}`: {detail}")]
+    Setting {
+        /// The key.
+        key: &'static str,
+        /// What is wrong and what is allowed.
+        detail: String,
     },
 }
 
@@ -173,6 +181,7 @@ pub fn reason_name(reason: HaltReason) -> &'static str {
         HaltReason::InvalidData => "invalid_data",
         HaltReason::JointLimit => "joint_limit",
         HaltReason::Requested => "requested",
+        HaltReason::SupervisorOverrun => "supervisor_overrun",
     }
 }
 

@@ -32,14 +32,29 @@ pub struct SupervisorConfig {
     pub critical: Vec<String>,
 }
 
-/// Joint limits `[boom, arm, bucket]` (rad), from the machine parameters.
+/// What the machine can do, from its parameters (`config/excavator.toml`): the joint
+/// limits `[boom, arm, bucket]` (rad) and the largest force a cylinder group can exert
+/// at relief pressure, which bounds any tip force the machine can make (N).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JointRange {
+pub struct MachineRange {
     /// Lower limits.
     pub min_rad: [f64; 3],
     /// Upper limits.
     pub max_rad: [f64; 3],
+    /// The strongest cylinder group's push at relief (N).
+    pub max_force_n: f64,
 }
+
+/// The shortest state deadline: one sample period of the 1 kHz loop.
+const MIN_STATE_DEADLINE_NS: u64 = 1_000_000;
+/// The longest state deadline: half a second unobserved is ≈ 0.5 m of bucket travel at
+/// digging speed (estimate), beyond anything a supervisor may allow.
+const MAX_STATE_DEADLINE_NS: u64 = 500_000_000;
+/// The longest heartbeat deadline: 50 missed beats.
+const MAX_HEARTBEAT_DEADLINE_NS: u64 = 5_000_000_000;
+/// The heartbeat period of every process (exc-bus `HEARTBEAT_PERIOD`): a shorter
+/// deadline would call every process silent.
+const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
 
 /// What the supervisor publishes after a tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,7 +104,7 @@ struct Watched {
 pub struct Supervisor {
     config: SupervisorConfig,
     mode: SupervisorMode,
-    joints: JointRange,
+    joints: MachineRange,
     force: ForceOverload,
     watched: Vec<Watched>,
     last_state_ns: Option<u64>,
@@ -102,6 +117,8 @@ pub struct Supervisor {
     machine_ns: u64,
     /// The newest force estimate's stamp (the state it answers).
     estimate_ns: u64,
+    /// When the process's loop last woke.
+    last_wake_ns: Option<u64>,
 }
 
 fn range_error(key: &'static str, value: f64, allowed: &'static str) -> SupervisorError {
@@ -114,7 +131,7 @@ fn range_error(key: &'static str, value: f64, allowed: &'static str) -> Supervis
 
 impl Supervisor {
     /// A supervisor with `config` for a machine whose joints range over `joints`.
-    pub fn new(config: SupervisorConfig, joints: JointRange) -> Result<Self, SupervisorError> {
+    pub fn new(config: SupervisorConfig, machine: MachineRange) -> Result<Self, SupervisorError> {
         let mode = parse_mode(&config.mode)?;
         let force = ForceOverload::new(mode, config.force_limit_n)?;
         if config.lease_ns == 0 || config.lease_ns > 10_000_000 {
@@ -124,15 +141,71 @@ impl Supervisor {
                 "must be in (0, 10 ms] (DESIGN §10)",
             ));
         }
-        for (key, value) in [
-            ("supervisor.state_deadline_ns", config.state_deadline_ns),
-            (
+        let setting = |key, detail: String| Err(SupervisorError::Setting { key, detail });
+        let ms = |ns: u64| ns as f64 * 1e-6;
+        if !(MIN_STATE_DEADLINE_NS..=MAX_STATE_DEADLINE_NS).contains(&config.state_deadline_ns) {
+            return setting(
+                "supervisor.state_deadline_ns",
+                format!(
+                    "{} ns ({:.3} ms) must be in {:.0}..={:.0} ms: one sample period of the 1 kHz \
+                     loop at least, and no longer than the machine may move unobserved",
+                    config.state_deadline_ns,
+                    ms(config.state_deadline_ns),
+                    ms(MIN_STATE_DEADLINE_NS),
+                    ms(MAX_STATE_DEADLINE_NS)
+                ),
+            );
+        }
+        if !(HEARTBEAT_PERIOD_NS + 1..=MAX_HEARTBEAT_DEADLINE_NS)
+            .contains(&config.heartbeat_deadline_ns)
+        {
+            return setting(
                 "supervisor.heartbeat_deadline_ns",
-                config.heartbeat_deadline_ns,
-            ),
-        ] {
-            if value == 0 {
-                return Err(range_error(key, 0.0, "must be > 0"));
+                format!(
+                    "{} ns must be longer than the heartbeat period ({:.0} ms) and at most {:.0} ms",
+                    config.heartbeat_deadline_ns,
+                    ms(HEARTBEAT_PERIOD_NS),
+                    ms(MAX_HEARTBEAT_DEADLINE_NS)
+                ),
+            );
+        }
+        if config.invalid_tolerance_ns > config.state_deadline_ns {
+            return setting(
+                "supervisor.invalid_tolerance_ns",
+                format!(
+                    "{} ns is longer than the state deadline ({} ns): invalid data would be \
+                     followed longer than a missing state",
+                    config.invalid_tolerance_ns, config.state_deadline_ns
+                ),
+            );
+        }
+        if !(machine.max_force_n.is_finite() && config.force_limit_n <= machine.max_force_n) {
+            return setting(
+                "supervisor.force_limit_n",
+                format!(
+                    "{} N is beyond anything this machine can exert (its strongest cylinder \
+                     group pushes {:.0} N at relief, config/excavator.toml): it would never halt",
+                    config.force_limit_n, machine.max_force_n
+                ),
+            );
+        }
+        if config.critical.is_empty() {
+            return setting(
+                "supervisor.critical",
+                "is empty: the death of the driver or the controller would halt nothing \
+                 (name the processes whose loss must stop the machine)"
+                    .into(),
+            );
+        }
+        for (i, name) in config.critical.iter().enumerate() {
+            if name.is_empty() || Name::new(name).as_str() != name {
+                return setting(
+                    "supervisor.critical",
+                    format!("`{name}` is not a process name (1..=32 bytes)"),
+                );
+            }
+            if config.critical[..i].contains(name) {
+                return setting("supervisor.critical", format!("`{name}` is named twice"));
             }
         }
         let margin = config.joint_limit_margin_rad;
@@ -165,7 +238,7 @@ impl Supervisor {
             },
             config,
             mode,
-            joints,
+            joints: machine,
             force,
             watched,
             last_state_ns: None,
@@ -175,6 +248,7 @@ impl Supervisor {
             clock: MachineClock::Realtime,
             machine_ns: 0,
             estimate_ns: 0,
+            last_wake_ns: None,
         })
     }
 
@@ -221,6 +295,22 @@ impl Supervisor {
             w.last_ns = Some(now_ns);
             w.state = heartbeat.state;
         }
+    }
+
+    /// The process's loop woke at `now_ns` (called first on every wake-up, before the
+    /// samples are fed). A loop that did not run for longer than the state deadline was
+    /// itself stopped or starved: every age it measures now is its own lateness, so the
+    /// halt says so (`SupervisorOverrun`) rather than blaming the state or heartbeats it
+    /// could not read in time. Not while starting (loading is not an overrun).
+    pub fn on_wake(&mut self, now_ns: u64) {
+        if let Some(last) = self.last_wake_ns {
+            let gap_ns = now_ns.saturating_sub(last);
+            if gap_ns > self.state_deadline_ns() && self.status.state != SupervisorState::Starting {
+                let detail = format!("loop stalled {:.1} ms", gap_ns as f64 * 1e-6);
+                self.trip(HaltReason::SupervisorOverrun, detail, now_ns);
+            }
+        }
+        self.last_wake_ns = Some(self.last_wake_ns.map_or(now_ns, |t| t.max(now_ns)));
     }
 
     /// A critical process found dead (its node listed as dead, or its pid gone).
@@ -442,10 +532,11 @@ mod tests {
         }
     }
 
-    fn joints() -> JointRange {
-        JointRange {
+    fn joints() -> MachineRange {
+        MachineRange {
             min_rad: [-0.75, -2.7, -2.2],
             max_rad: [1.05, -0.55, 0.5],
+            max_force_n: 1.4e6,
         }
     }
 
@@ -535,6 +626,27 @@ mod tests {
         s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 150 * MS);
         assert!(s.tick(150 * MS).lease.enabled);
         assert_eq!(s.tick(202 * MS).status.halt_reason, HaltReason::StaleState);
+    }
+
+    #[test]
+    fn a_supervisor_that_did_not_run_halts_on_its_own_overrun() {
+        // Issue 13: a supervisor stopped for 200 ms halted with "stale_state (200.8 ms
+        // old)", blaming the machine for its own absence.
+        let mut s = running("enforce");
+        s.on_wake(MS);
+        s.on_wake(2 * MS);
+        assert!(s.tick(2 * MS).lease.enabled);
+        s.on_wake(202 * MS);
+        let out = s.tick(202 * MS);
+        assert_eq!(out.status.halt_reason, HaltReason::SupervisorOverrun);
+        assert!(out.status.halt_detail.as_str().contains("200.0 ms"));
+        assert!(!out.lease.enabled);
+        // Within the state deadline (20 ms) a late wake-up is not an overrun.
+        let mut s = running("enforce");
+        s.on_wake(MS);
+        s.on_state(&state(), 19 * MS);
+        s.on_wake(20 * MS);
+        assert!(s.tick(20 * MS).lease.enabled);
     }
 
     #[test]
@@ -676,5 +788,67 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("sometimes"), "{e}");
+    }
+
+    #[test]
+    fn dangerous_settings_are_refused_with_the_reason() {
+        // Issue 13: each of these started a supervisor that could never halt on it.
+        type Edit = fn(&mut SupervisorConfig);
+        let cases: [(Edit, &str, &str); 10] = [
+            (
+                |c| c.state_deadline_ns = u64::MAX,
+                "state_deadline_ns",
+                "must be in 1..=500 ms",
+            ),
+            (
+                |c| c.state_deadline_ns = 500_000,
+                "state_deadline_ns",
+                "one sample period",
+            ),
+            (
+                |c| c.heartbeat_deadline_ns = u64::MAX,
+                "heartbeat_deadline_ns",
+                "at most",
+            ),
+            (
+                |c| c.heartbeat_deadline_ns = 50 * MS,
+                "heartbeat_deadline_ns",
+                "heartbeat period",
+            ),
+            (
+                |c| c.invalid_tolerance_ns = u64::MAX,
+                "invalid_tolerance_ns",
+                "state deadline",
+            ),
+            (
+                |c| c.force_limit_n = 1e300,
+                "force_limit_n",
+                "1400000 N at relief",
+            ),
+            (|c| c.force_limit_n = f64::NAN, "force_limit_n", "finite"),
+            (|c| c.critical.clear(), "critical", "is empty"),
+            (
+                |c| c.critical.push("controller".into()),
+                "critical",
+                "named twice",
+            ),
+            (
+                |c| c.critical.push("x".repeat(40)),
+                "critical",
+                "not a process name",
+            ),
+        ];
+        for (edit, key, why) in cases {
+            let mut c = config("enforce");
+            edit(&mut c);
+            let e = Supervisor::new(c, joints()).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains(why), "{key}: {e}");
+        }
+        // The shipped values pass (a deadline at its bounds too).
+        let mut c = config("enforce");
+        c.state_deadline_ns = 500 * MS;
+        c.invalid_tolerance_ns = 500 * MS;
+        c.force_limit_n = 1.4e6;
+        Supervisor::new(c, joints()).unwrap();
     }
 }
