@@ -208,3 +208,96 @@ fn without_valid_terrain_features_there_is_no_plan_and_the_run_says_why() {
         "{stderr}"
     );
 }
+
+/// `exc run` from `dir` (a copy of the repository's config) with `args`, stopped with
+/// `signal` after `after` if it has not ended: (exit code, stdout, stderr).
+fn run_in(
+    dir: &std::path::Path,
+    args: &[&str],
+    signal: Option<(i32, std::time::Duration)>,
+) -> (Option<i32>, String, String) {
+    let mut child = std::process::Command::new(exc_system_tests::binary("exc"))
+        .arg("run")
+        .args(args)
+        .current_dir(dir)
+        .env(
+            exc_messages::channels::PREFIX_ENV,
+            exc_system_tests::unique_prefix("run-exit"),
+        )
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    if let Some((signal, after)) = signal {
+        std::thread::sleep(after);
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(child.id() as i32, signal) };
+    }
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn config_copy() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let status = std::process::Command::new("cp")
+        .arg("-r")
+        .arg(workspace().join("config"))
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    dir
+}
+
+#[test]
+fn exc_run_exit_codes_say_what_happened() {
+    // Issue 13, finding 8: SIGTERM printed "0 of 3 cycles" and exited 0; a bad
+    // soil.toml or excavator.toml exited 1; a set that did not start still printed
+    // "cycle 1 … payload 0.00 t".
+    let dir = config_copy();
+    let (code, stdout, stderr) = run_in(
+        dir.path(),
+        &["--cycles", "3"],
+        Some((libc::SIGTERM, std::time::Duration::from_secs(3))),
+    );
+    assert_eq!(code, Some(143), "{stdout}{stderr}");
+    assert!(stdout.contains("INTERRUPTED by SIGTERM"), "{stdout}");
+    assert!(stderr.contains("interrupted by SIGTERM"), "{stderr}");
+    let (code, _, _) = run_in(
+        dir.path(),
+        &["--cycles", "3"],
+        Some((libc::SIGINT, std::time::Duration::from_secs(2))),
+    );
+    assert_eq!(code, Some(130));
+
+    for file in ["soil.toml", "excavator.toml"] {
+        let dir = config_copy();
+        let path = dir.path().join("config").join(file);
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, format!("{text}\nnot toml = [\n")).unwrap();
+        let (code, stdout, stderr) = run_in(dir.path(), &["--clock", "lockstep"], None);
+        assert_eq!(code, Some(2), "{file}: {stdout}{stderr}");
+        assert!(stderr.contains(file), "{file}: {stderr}");
+        assert!(!stdout.contains("cycle 1"), "{stdout}");
+    }
+
+    // A critical process that exits at start: exit 1, and no cycle that never ran.
+    let dir = config_copy();
+    let set = dir.path().join("config/sim.toml");
+    let text = std::fs::read_to_string(&set).unwrap();
+    let broken = text.replacen(
+        "args = [\"--config\", \"config\", \"--mode\", \"modulated\"",
+        "args = [\"--no-such-flag\", \"--config\", \"config\", \"--mode\", \"modulated\"",
+        1,
+    );
+    assert_ne!(broken, text);
+    std::fs::write(&set, broken).unwrap();
+    let (code, stdout, stderr) = run_in(dir.path(), &["--clock", "lockstep"], None);
+    assert_eq!(code, Some(1), "{stdout}{stderr}");
+    assert!(!stdout.contains("cycle 1"), "a cycle that never ran: {stdout}");
+    assert!(stdout.contains("summary: 0 of 1 cycles"), "{stdout}");
+}

@@ -14,8 +14,8 @@ use crate::{Bus, BusError, Clock, PeriodicTimer, shutdown};
 /// How often every process publishes its heartbeat.
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
 
-/// Longest sleep between checks of the stop flag (signals arrive on ctrlc's thread and do
-/// not interrupt the WaitSet).
+/// Longest sleep between checks of the stop flag (a signal sets it; the WaitSet does not
+/// return for it).
 const STOP_POLL: Duration = Duration::from_millis(50);
 
 /// What the loop's callback wants next.

@@ -315,8 +315,10 @@ impl Policy {
         let header = "# The learned planner's model card (exc train): layer sizes, normalisation,\n\
                       # the DMP settings and the training record. The weights are in the\n\
                       # safetensors file named below.\n";
-        std::fs::write(path, format!("{header}{text}"))
-            .map_err(|e| PolicyError::Card(format!("writing {}: {e}", path.display())))
+        write_whole(path, |tmp| {
+            std::fs::write(tmp, format!("{header}{text}"))
+                .map_err(|e| PolicyError::Card(format!("writing {}: {e}", path.display())))
+        })
     }
 
     /// The planner's DMP settings must be the ones the weights were fitted with.
@@ -458,4 +460,27 @@ mod tests {
         };
         assert!((flat.z_at(7.0) + 2.4).abs() < 1e-12 && (flat.z_at(20.0) + 2.0).abs() < 1e-9);
     }
+}
+
+/// Writes `path` whole or not at all: `write` fills a temporary file beside it, which is
+/// renamed over `path` only when complete (a failed or interrupted training leaves an
+/// existing model as it was).
+pub(crate) fn write_whole(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), PolicyError>,
+) -> Result<(), PolicyError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.partial", std::process::id()));
+    let result = write(&tmp).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|e| {
+            PolicyError::Card(format!("cannot move the new {} into place: {e}", path.display()))
+        })
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }

@@ -167,8 +167,10 @@ impl Mlp {
             tensors.insert(format!("layer{i}.weight"), w.as_tensor().clone());
             tensors.insert(format!("layer{i}.bias"), b.as_tensor().clone());
         }
-        candle_core::safetensors::save(&tensors, path)
-            .map_err(|e| PolicyError::Model(format!("writing {}: {e}", path.display())))
+        crate::write_whole(path, |tmp| {
+            candle_core::safetensors::save(&tensors, tmp)
+                .map_err(|e| PolicyError::Model(format!("writing {}: {e}", path.display())))
+        })
     }
 
     /// Reads weights written by [`Mlp::save`], checked against the layer `sizes`.

@@ -329,14 +329,19 @@ fn wait_ready(
 }
 
 const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// The longest `--seconds` (a year): beyond it a deadline is not a deadline.
+const MAX_SECONDS: f64 = 31_536_000.0;
 const POLL: Duration = Duration::from_millis(20);
 
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let set = load(&args.set)?;
     if let Some(seconds) = args.seconds
-        && !(seconds > 0.0 && seconds.is_finite())
+        && !(seconds > 0.0 && seconds <= MAX_SECONDS)
     {
-        return Err(InputError(format!("--seconds must be positive, got {seconds}")).into());
+        return Err(InputError(format!(
+            "--seconds must be in (0, {MAX_SECONDS}] s (a year), got {seconds}"
+        ))
+        .into());
     }
     // Opening the bus removes what a killed set left in shared memory.
     let prefix = ServicePrefix::from_env().map_err(|e| InputError(e.to_string()))?;

@@ -100,7 +100,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::main(args),
         Command::BenchPeer(args) => bench::peer(args),
     };
-    match result {
+    let code = match result {
         Ok(code) => code,
         Err(error) => {
             eprintln!("exc: {error:#}");
@@ -110,5 +110,16 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         }
+    };
+    // A command a signal stopped did not finish, whatever it managed: 128 + the signal.
+    match (
+        exc_bus::shutdown::exit_code(),
+        exc_bus::shutdown::signal_name(),
+    ) {
+        (Some(interrupted), Some(name)) => {
+            eprintln!("exc: interrupted by {name}");
+            ExitCode::from(interrupted)
+        }
+        _ => code,
     }
 }

@@ -167,11 +167,16 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let mut halt: Option<(HaltReason, String)> = None;
     let mut misses: HashMap<String, u64> = HashMap::new();
     let mut printed = 0;
-    let rated_kg = exc_model::MachineParams::load(config_dir.join("excavator.toml"))?
+    let rated_kg = exc_model::MachineParams::load(config_dir.join("excavator.toml"))
+        .map_err(|e| InputError(e.to_string()))?
         .bucket
         .rated_load_kg;
-    let soils = exc_plant::soil::SoilPresets::load(&config_dir.join("soil.toml"))?;
-    let density = soils.get(&scenario.soil.preset)?.density_kg_per_m3;
+    let soils = exc_plant::soil::SoilPresets::load(&config_dir.join("soil.toml"))
+        .map_err(|e| InputError(e.to_string()))?;
+    let density = soils
+        .get(&scenario.soil.preset)
+        .map_err(|e| InputError(e.to_string()))?
+        .density_kg_per_m3;
     let report = Report {
         scenario: &scenario.name,
         seed: scenario.seed,
@@ -241,12 +246,15 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(why) = &no_plan {
         tracing::error!("{why}");
     }
-    // A run that stopped early reports the cycle it was in (not one never planned).
-    if cycles.len() < wanted && no_plan.is_none() {
-        let current = meter.current();
+    // A run that stopped early reports the cycle it was in (not one never planned, nor
+    // one that never ran: a set that did not start, a run interrupted between cycles).
+    let current = meter.current();
+    if cycles.len() < wanted && no_plan.is_none() && current.total_cycle_s > 0.0 {
         report.cycle(&current, halt.as_ref());
     }
-    let total_kg: f64 = cycles.iter().map(|c| c.payload_kg).sum();
+    let interrupted = exc_bus::shutdown::signal_name();
+    // (+ 0.0: an empty sum is −0.0, printed "-0.00 t")
+    let total_kg: f64 = cycles.iter().map(|c| c.payload_kg).sum::<f64>() + 0.0;
     let total_s: f64 = cycles.iter().map(|c| c.total_cycle_s).sum();
     let m3_per_h = if total_s > 0.0 {
         total_kg / density / total_s * 3600.0
@@ -282,12 +290,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 "m3_per_h": m3_per_h,
                 "deadline_misses": deadline_misses,
                 "halted": halted,
+                "interrupted": interrupted,
                 "wall_ms": wall_ms,
             })
         );
     } else {
         println!(
-            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{about}{}",
+            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{about}{}{}",
             cycles.len(),
             total_kg / 1000.0,
             m3_per_h,
@@ -297,8 +306,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                     exc_supervisor::reason_name(*reason)
                 ),
                 _ => String::new(),
-            }
+            },
+            interrupted.map_or_else(String::new, |s| format!(", INTERRUPTED by {s}"))
         );
+    }
+    // Fewer cycles than asked is not a success, however the set ended.
+    if cycles.len() < wanted && code == ExitCode::SUCCESS {
+        return Ok(ExitCode::FAILURE);
     }
     Ok(code)
 }

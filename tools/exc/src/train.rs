@@ -83,6 +83,20 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         ))
         .into());
     }
+    if !(args.weight_decay.is_finite() && (0.0..1.0).contains(&args.weight_decay)) {
+        return Err(InputError(format!(
+            "--weight-decay {} must be in [0, 1)",
+            args.weight_decay
+        ))
+        .into());
+    }
+    if !(args.input_noise.is_finite() && (0.0..=10.0).contains(&args.input_noise)) {
+        return Err(InputError(format!(
+            "--input-noise {} must be in [0, 10] (standard deviations of the normalised features)",
+            args.input_noise
+        ))
+        .into());
+    }
     if args.hidden.is_empty() || args.hidden.iter().any(|h| !(1..=4096).contains(h)) {
         return Err(InputError(format!("--hidden {:?}: sizes in 1..=4096", args.hidden)).into());
     }
