@@ -216,7 +216,7 @@ fn run_in(
     args: &[&str],
     signal: Option<(i32, std::time::Duration)>,
 ) -> (Option<i32>, String, String) {
-    let mut child = std::process::Command::new(exc_system_tests::binary("exc"))
+    let child = std::process::Command::new(exc_system_tests::binary("exc"))
         .arg("run")
         .args(args)
         .current_dir(dir)
@@ -298,6 +298,9 @@ fn exc_run_exit_codes_say_what_happened() {
     std::fs::write(&set, broken).unwrap();
     let (code, stdout, stderr) = run_in(dir.path(), &["--clock", "lockstep"], None);
     assert_eq!(code, Some(1), "{stdout}{stderr}");
-    assert!(!stdout.contains("cycle 1"), "a cycle that never ran: {stdout}");
+    assert!(
+        !stdout.contains("cycle 1"),
+        "a cycle that never ran: {stdout}"
+    );
     assert!(stdout.contains("summary: 0 of 1 cycles"), "{stdout}");
 }

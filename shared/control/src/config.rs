@@ -152,6 +152,16 @@ impl ControlConfig {
             ));
         }
         positive("modulation.contact_force_n", m.contact_force_n)?;
+        // Upper bounds far beyond the machine (estimates), so that a slip of the exponent
+        // is refused rather than followed.
+        let at_most = |key: &str, v: f64, max: f64, unit: &str| {
+            if v <= max {
+                Ok(())
+            } else {
+                Err(format!("`{key}` = {v:e} must be at most {max:e} {unit}"))
+            }
+        };
+        at_most("modulation.contact_force_n", m.contact_force_n, 1e6, "N")?;
         for (preset, scale) in &m.pattern_scale {
             if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
                 return Err(format!(
@@ -169,6 +179,12 @@ impl ControlConfig {
             ));
         }
         positive("state.max_joint_rate_rad_s", s.max_joint_rate_rad_s)?;
+        at_most(
+            "state.max_joint_rate_rad_s",
+            s.max_joint_rate_rad_s,
+            20.0,
+            "rad/s",
+        )?;
         let k = self.tracking.phase_stop_per_m2;
         if !(k.is_finite() && (0.0..=1e4).contains(&k)) {
             return Err(format!(
@@ -176,6 +192,7 @@ impl ControlConfig {
             ));
         }
         positive("state.max_pressure_pa", s.max_pressure_pa)?;
+        at_most("state.max_pressure_pa", s.max_pressure_pa, 1e8, "Pa")?;
         self.transfer.validate()?;
         Ok(())
     }

@@ -175,7 +175,13 @@ impl DmpConfig {
             origin: origin.to_owned(),
             reason: e.to_string().trim_end().replace('\n', " "),
         })?;
-        let base = DmpGains::preset(file.gains.preset.as_deref().unwrap_or("default"))?;
+        // Every error of the file names it.
+        let in_file = |e: DmpError| DmpError::Config {
+            origin: origin.to_owned(),
+            reason: e.to_string(),
+        };
+        let base =
+            DmpGains::preset(file.gains.preset.as_deref().unwrap_or("default")).map_err(in_file)?;
         let gains = DmpGains {
             alpha_y: file.gains.alpha_y.unwrap_or(base.alpha_y),
             beta_y: file.gains.beta_y.unwrap_or(base.beta_y),
@@ -188,7 +194,7 @@ impl DmpConfig {
             basis: file.basis,
             gains,
         };
-        config.validate()?;
+        config.validate().map_err(in_file)?;
         Ok(config)
     }
 

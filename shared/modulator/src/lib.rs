@@ -83,6 +83,12 @@ pub struct ForcePattern {
     pub source: String,
 }
 
+/// The largest force a pattern may hold: 10 MN, thirty times a 40 t machine's tip force
+/// (estimate), so that only a slip of the exponent is refused.
+pub const MAX_PATTERN_FORCE_N: f64 = 1e7;
+/// The longest pattern: the longest DMP `tau_s` (config/dmp.toml allows (0, 100] s).
+pub const MAX_PATTERN_S: f64 = 100.0;
+
 impl ForcePattern {
     /// A pattern from samples: at least two, times strictly increasing from 0, forces finite
     /// and non-negative.
@@ -106,6 +112,18 @@ impl ForcePattern {
             if s.mean_n < 0.0 || s.sd_n < 0.0 {
                 return Err(invalid(format!(
                     "sample[{i}]: force and spread must be >= 0"
+                )));
+            }
+            if s.mean_n > MAX_PATTERN_FORCE_N || s.sd_n > MAX_PATTERN_FORCE_N {
+                return Err(invalid(format!(
+                    "sample[{i}]: force {:e} N and spread {:e} N must be at most {MAX_PATTERN_FORCE_N:e} N",
+                    s.mean_n, s.sd_n
+                )));
+            }
+            if s.t_s > MAX_PATTERN_S {
+                return Err(invalid(format!(
+                    "sample[{i}].t_s = {:e} s is beyond {MAX_PATTERN_S} s (the longest DMP)",
+                    s.t_s
                 )));
             }
             if i == 0 && s.t_s != 0.0 {

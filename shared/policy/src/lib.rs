@@ -265,6 +265,31 @@ impl Policy {
         let (Some(first), Some(last)) = (card.layers.first(), card.layers.last()) else {
             return Err("no layers".into());
         };
+        // The training record is only a record, but a card that holds NaN or a negative
+        // loss was not written by `exc train`.
+        let t = &card.training;
+        for (key, value) in [
+            ("training.learning_rate", t.learning_rate),
+            ("training.train_loss", t.train_loss),
+            ("training.validation_loss", t.validation_loss),
+            ("training.validation_path_rmse_m", t.validation_path_rmse_m),
+            ("training.baseline_path_rmse_m", t.baseline_path_rmse_m),
+        ] {
+            if !(value.is_finite() && (0.0..1e6).contains(&value)) {
+                return Err(format!("`{key}` = {value}: must be finite, in [0, 1e6)"));
+            }
+        }
+        for (key, value) in [
+            ("training.epochs", t.epochs),
+            ("training.train_samples", t.train_samples),
+            ("training.validation_samples", t.validation_samples),
+        ] {
+            if value > 1_000_000_000 {
+                return Err(format!(
+                    "`{key}` = {value}: more than exc train ever records"
+                ));
+            }
+        }
         if card.layers.len() < 2 {
             return Err(format!(
                 "layers {:?}: needs inputs and outputs",
@@ -324,8 +349,9 @@ impl Policy {
     /// The planner's DMP settings must be the ones the weights were fitted with.
     pub fn check_dmp(&self, tau_s: f64, basis: usize, alpha_s: f64) -> Result<(), PolicyError> {
         let d = &self.card.dmp;
-        if (d.tau_s - tau_s).abs() > 1e-9 || d.basis != basis || (d.alpha_s - alpha_s).abs() > 1e-9
-        {
+        // (Written so that NaN on either side is a mismatch.)
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-9;
+        if !same(d.tau_s, tau_s) || d.basis != basis || !same(d.alpha_s, alpha_s) {
             return Err(PolicyError::Card(format!(
                 "the model was trained for τ = {} s, basis = {}, α_s = {}; config/dmp.toml has τ = {tau_s} s, basis = {basis}, α_s = {alpha_s}",
                 d.tau_s, d.basis, d.alpha_s
@@ -349,6 +375,32 @@ impl Policy {
 
 fn weights_path(card: &Path, weights: &str) -> PathBuf {
     card.parent().unwrap_or(Path::new(".")).join(weights)
+}
+
+/// Writes `path` whole or not at all: `write` fills a temporary file beside it, which is
+/// renamed over `path` only when complete (a failed or interrupted training leaves an
+/// existing model as it was).
+pub(crate) fn write_whole(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), PolicyError>,
+) -> Result<(), PolicyError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.partial", std::process::id()));
+    let result = write(&tmp).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|e| {
+            PolicyError::Card(format!(
+                "cannot move the new {} into place: {e}",
+                path.display()
+            ))
+        })
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }
 
 #[cfg(test)]
@@ -460,27 +512,4 @@ mod tests {
         };
         assert!((flat.z_at(7.0) + 2.4).abs() < 1e-12 && (flat.z_at(20.0) + 2.0).abs() < 1e-9);
     }
-}
-
-/// Writes `path` whole or not at all: `write` fills a temporary file beside it, which is
-/// renamed over `path` only when complete (a failed or interrupted training leaves an
-/// existing model as it was).
-pub(crate) fn write_whole(
-    path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), PolicyError>,
-) -> Result<(), PolicyError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.partial", std::process::id()));
-    let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|e| {
-            PolicyError::Card(format!("cannot move the new {} into place: {e}", path.display()))
-        })
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }

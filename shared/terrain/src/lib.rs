@@ -59,6 +59,12 @@ pub struct ConfigError {
     pub detail: &'static str,
 }
 
+/// How far from the machine a profile may reach (m): beyond any LiDAR of such a machine
+/// (estimate).
+const MAX_RANGE_M: f64 = 100.0;
+/// The most cells a profile may have.
+const MAX_CELLS: usize = 100_000;
+
 impl FeatureConfig {
     /// Reads and checks `config/lidar-features.toml` (or another file); the error names
     /// the file and the key.
@@ -92,8 +98,37 @@ impl FeatureConfig {
                 return bad(key, value, "must be finite and > 0");
             }
         }
-        if !(self.x_min_m.is_finite() && self.x_max_m.is_finite() && self.x_min_m < self.x_max_m) {
-            return bad("x_max_m", self.x_max_m, "must be finite and above x_min_m");
+        // Upper bounds: the LiDAR sees ≈ 100 m at most (estimate); beyond it a value is a
+        // slip of the exponent, and the profile's cells are allocated from them.
+        let at_most = [
+            ("strip_half_width_m", self.strip_half_width_m, 50.0),
+            ("max_rms_m", self.max_rms_m, 10.0),
+            ("min_dip_m", self.min_dip_m, 10.0),
+            ("cell_m", self.cell_m, 10.0),
+        ];
+        for (key, value, max) in at_most {
+            if value > max {
+                return bad(
+                    key,
+                    value,
+                    "is beyond any LiDAR profile (see the doc for the bounds)",
+                );
+            }
+        }
+        let within = |x: f64| x.is_finite() && x.abs() <= MAX_RANGE_M;
+        if !(within(self.x_min_m) && within(self.x_max_m) && self.x_min_m < self.x_max_m) {
+            return bad(
+                "x_max_m",
+                self.x_max_m,
+                "must be above x_min_m, both within ±100 m of the machine",
+            );
+        }
+        if (self.x_max_m - self.x_min_m) / self.cell_m > MAX_CELLS as f64 {
+            return bad(
+                "cell_m",
+                self.cell_m,
+                "makes more than 100000 profile cells over x_min_m..x_max_m",
+            );
         }
         if self.min_cells < 6 {
             return bad(
@@ -102,11 +137,25 @@ impl FeatureConfig {
                 "must be ≥ 6 (five parameters are fitted)",
             );
         }
+        if self.min_cells > MAX_CELLS {
+            return bad(
+                "min_cells",
+                self.min_cells as f64,
+                "is more than the 100000 cells a profile may have",
+            );
+        }
+        if self.min_points_per_cell > exc_messages::POINT_CLOUD_CAPACITY {
+            return bad(
+                "min_points_per_cell",
+                self.min_points_per_cell as f64,
+                "is more than a whole point cloud holds (8192)",
+            );
+        }
         if self.min_points_per_cell == 0 {
             return bad("min_points_per_cell", 0.0, "must be ≥ 1");
         }
         let [lo, hi] = self.sigma_range_m;
-        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo < hi) {
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo < hi && hi <= MAX_RANGE_M) {
             return bad(
                 "sigma_range_m",
                 lo,
