@@ -1,7 +1,8 @@
 """Independent check of an exc MCAP log with the official Python reader (pip install mcap).
 
 Prints JSON: {"topics": {topic: {"count": n, "schema": name, "encoding": e,
-"first_seq": {source: seq}, "last_seq": {source: seq}, "gaps": n}}, "metadata": {...}}.
+"first_seq": {source: seq}, "last_seq": {source: seq}, "gaps": n (jumps in a source's
+sequence numbers, in file order), "out_of_order": n}}, "metadata": {...}}.
 Exits non-zero if the file is not a valid, complete MCAP file with a summary, or a
 chunk CRC does not match.
 """
@@ -19,7 +20,10 @@ def main(path):
         summary = reader.get_summary()
         if summary is None:
             raise SystemExit(f"{path}: no summary section (not finished or recovered)")
-        for schema, channel, message in reader.iter_messages():
+        # File order is the order the recorder received them in: per source the sequence
+        # numbers rise by one unless something was lost. (Log-time order would reorder a
+        # channel whose stamps are those of what each message answers.)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
             entry = topics.setdefault(
                 channel.topic,
                 {
@@ -29,6 +33,7 @@ def main(path):
                     "first_seq": {},
                     "last_seq": {},
                     "gaps": 0,
+                    "out_of_order": 0,
                 },
             )
             entry["count"] += 1
@@ -39,8 +44,10 @@ def main(path):
                 last = entry["last_seq"].get(source)
                 if last is None:
                     entry["first_seq"][source] = seq
-                elif seq != last + 1:
+                elif seq > last + 1:
                     entry["gaps"] += 1
+                elif seq <= last:
+                    entry["out_of_order"] += 1
                 entry["last_seq"][source] = seq
             if message.log_time != header.get("stamp_ns", message.log_time):
                 raise SystemExit(f"{path}: log_time differs from the message stamp")

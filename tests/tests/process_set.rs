@@ -122,10 +122,19 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
 #[test]
 fn the_driver_names_what_it_cannot_open() {
     let config = workspace().join("config");
+    // Issue 13: a log of CAN FD frames only (or an empty one) replayed as 0 states, exit 0.
+    let dir = tempfile::tempdir().unwrap();
+    let fd_only = dir.path().join("fd-only.log");
+    std::fs::write(&fd_only, "(1700000000.001300) can0 123##1AABBCC\n").unwrap();
+    let fd_only = format!("candump:{}", fd_only.display());
     for (source, needle) in [
         ("socketcan:can0", "can0"),
         ("candump:/nonexistent/log.txt", "/nonexistent/log.txt"),
         ("serial:ttyS0", "--source serial:ttyS0"),
+        (
+            fd_only.as_str(),
+            "no classic CAN data frame in 1 lines (1 CAN FD",
+        ),
     ] {
         let output = std::process::Command::new(binary("exc-sensor-driver"))
             .args(["--config", config.to_str().unwrap(), "--source", source])

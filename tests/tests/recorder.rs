@@ -324,6 +324,12 @@ fn a_damaged_chunk_is_reported_and_recovery_keeps_everything_else() {
         );
 
         let fixed = dir.path().join(format!("fixed-{damage}.mcap"));
+        // An existing, world-readable output is replaced by a private one (it stayed 0644).
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::write(&fixed, b"an older recovery").unwrap();
+            std::fs::set_permissions(&fixed, std::fs::Permissions::from_mode(0o644)).unwrap();
+        }
         let stdout = exc_system_tests::exc_ok(&[
             "recover",
             damaged.to_str().unwrap(),
@@ -333,6 +339,10 @@ fn a_damaged_chunk_is_reported_and_recovery_keeps_everything_else() {
             stdout.contains("1 damaged stretch(es) dropped"),
             "{what}: {stdout}"
         );
+        let mode = std::os::unix::fs::PermissionsExt::mode(
+            &std::fs::metadata(&fixed).unwrap().permissions(),
+        ) & 0o777;
+        assert_eq!(mode, 0o600, "{what}: the recovered log is private");
         let read = exc_record::read_log(&std::fs::read(&fixed).unwrap()).unwrap();
         assert!(read.damage.is_empty() && read.truncated.is_none());
         let states = read.topic("/machine_state").count() as u64;

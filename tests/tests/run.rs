@@ -304,3 +304,38 @@ fn exc_run_exit_codes_say_what_happened() {
     );
     assert!(stdout.contains("summary: 0 of 1 cycles"), "{stdout}");
 }
+
+#[test]
+fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
+    // Issue 13, finding 9: the driver's stop frames carried the last state's stamp (0
+    // before the first), and the independent reader found 371 "gaps" on
+    // /can/to_machine in a clean run; a log recorded over an existing 0644 file stayed
+    // 0644.
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    std::fs::write(&log, b"yesterday's log").unwrap();
+    std::fs::set_permissions(&log, std::fs::Permissions::from_mode(0o644)).unwrap();
+    exc_ok(&[
+        "run",
+        "--planner",
+        "taught",
+        "--record",
+        log.to_str().unwrap(),
+    ]);
+    let mode = std::fs::metadata(&log).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    let read = exc_record::read_log(&std::fs::read(&log).unwrap()).unwrap();
+    assert!(read.damage.is_empty() && read.truncated.is_none());
+    // Stop frames before the first state are stamped with the time they were sent.
+    let first = read
+        .topic("/can/to_machine")
+        .next()
+        .expect("frames to the machine");
+    assert!(first.log_time_ns > 0, "a frame stamped 0");
+    if let Some(python) = exc_system_tests::python_read(&log) {
+        for (topic, entry) in python["topics"].as_object().unwrap() {
+            assert_eq!(entry["gaps"], 0, "{topic}: {entry}");
+        }
+    }
+}

@@ -190,6 +190,16 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         Decision::Stop(StopReason::LeaseDisabled) => !ever_enabled,
         _ => false,
     };
+    // A frame that answers no command (a halt, silence) is stamped now in realtime (the
+    // last state's stamp would put it out of order in the log), and with the step it
+    // belongs to in lockstep (the simulator steps on it).
+    let unanswered_stamp = |last_state_ns: u64| {
+        if lockstep_run {
+            last_state_ns
+        } else {
+            clock.now_ns()
+        }
+    };
     let mut frames = Vec::new();
     let mut failure = None;
     let mut ended = false;
@@ -223,7 +233,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 // A halt is answered at once: the current step gets a stop frame.
                 if halted {
                     waiting = None;
-                    out.send(clock, last_state_stamp)?;
+                    out.send(clock, unanswered_stamp(last_state_stamp))?;
                 }
                 if let Some((stamp_ns, _)) = waiting
                     && !lease_missing(out.writer.decide(clock.now_ns()), ever_enabled)
@@ -315,7 +325,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 // No command for longer than a command stays fresh: the machine gets stop
                 // frames, not silence. (Never in lockstep: machine time waits for commands.)
                 if clock.now_ns().saturating_sub(last_command_ns) > silence_ns {
-                    out.send(clock, last_state_stamp)?;
+                    out.send(clock, unanswered_stamp(last_state_stamp))?;
                 }
                 // A supervisor that never enabled is starting (or halted at start): the
                 // machine waits for it, without a time limit.

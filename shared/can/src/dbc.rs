@@ -457,6 +457,26 @@ fn build(parsed: &can_dbc::Dbc, source_name: &str) -> Result<Dbc, DbcError> {
             ),
         ));
     }
+    // A message defined twice is named as such before anything else is checked: its
+    // signals belong to one of the two, so the other's checks would mislead.
+    for (i, raw) in parsed.messages.iter().enumerate() {
+        if let Some(first) = parsed.messages[..i]
+            .iter()
+            .find(|m| m.name == raw.name || m.id == raw.id)
+        {
+            let detail = if first.name == raw.name && first.id == raw.id {
+                format!("defined twice (BO_ {:?})", raw.id)
+            } else if first.name == raw.name {
+                format!(
+                    "name used by two messages ({:?} and {:?})",
+                    first.id, raw.id
+                )
+            } else {
+                format!("same identifier ({:?}) as message {}", raw.id, first.name)
+            };
+            return Err(invalid(&raw.name, detail));
+        }
+    }
     let mut messages = Vec::with_capacity(parsed.messages.len());
     for raw in &parsed.messages {
         if raw.name == VECTOR_INDEPENDENT_SIGNALS {

@@ -114,6 +114,24 @@ pub enum SourceError {
         /// The line (trimmed, at most 120 characters).
         text: String,
     },
+    /// A candump log without a single classic CAN data frame: nothing the excavator's
+    /// bus carries (an empty file, or CAN FD, remote or error frames only).
+    #[error(
+        "{source_name}: no classic CAN data frame in {lines} lines ({skipped_fd} CAN FD, \
+         {skipped_remote} remote, {skipped_error} error frames skipped): nothing to replay"
+    )]
+    NoFrames {
+        /// File path or the name given to [`CandumpReplay::from_reader`].
+        source_name: String,
+        /// Lines read.
+        lines: u64,
+        /// CAN FD frames skipped.
+        skipped_fd: u64,
+        /// Remote frames skipped.
+        skipped_remote: u64,
+        /// Error frames skipped.
+        skipped_error: u64,
+    },
     /// A replay configuration value is unusable.
     #[error("replay config: {key} = {value}: {detail}")]
     Config {
@@ -402,6 +420,16 @@ impl<R: BufRead> FrameSource for CandumpReplay<R> {
             Some(start) => start,
             None => {
                 let Some((stamp_ns, frame)) = self.take_next()? else {
+                    // Not one frame to replay: say so rather than end as if replayed.
+                    if self.stats.frames == 0 {
+                        return Err(SourceError::NoFrames {
+                            source_name: self.source_name.clone(),
+                            lines: self.stats.lines,
+                            skipped_fd: self.stats.skipped_fd,
+                            skipped_remote: self.stats.skipped_remote,
+                            skipped_error: self.stats.skipped_error,
+                        });
+                    }
                     return Ok(Batch::Ended);
                 };
                 self.lookahead = Some((stamp_ns, frame));
@@ -637,6 +665,37 @@ mod tests {
             .expect("default config")
     }
 
+    #[test]
+    fn a_log_without_a_classic_frame_is_an_error_not_an_empty_replay() {
+        // Issue 13: such a log replayed as 0 states with exit code 0 and no word.
+        let mut frames = Vec::new();
+        for (text, fd) in [
+            ("", 0),
+            ("\n\n", 0),
+            (
+                "(1700000000.001300) can0 123##1AABBCC\n(1700000000.001400) can0 124##0\n",
+                2,
+            ),
+            ("(1700000000.001200) can1 7FF#R\n", 0),
+        ] {
+            let error = replay(text).next_batch(&mut frames).unwrap_err();
+            assert!(matches!(error, SourceError::NoFrames { skipped_fd, .. } if skipped_fd == fd));
+            assert!(
+                error
+                    .to_string()
+                    .contains("test.log: no classic CAN data frame"),
+                "{error}"
+            );
+        }
+        // One classic frame is enough; its end is an end, not an error.
+        let mut replay = replay("(1700000000.001300) can0 123#01\n");
+        assert!(matches!(
+            replay.next_batch(&mut frames),
+            Ok(Batch::Frames { .. })
+        ));
+        assert!(matches!(replay.next_batch(&mut frames), Ok(Batch::Ended)));
+    }
+
     fn frame(id: u32, extended: bool, payload: &[u8]) -> CanFrame {
         let mut data = [0u8; 8];
         data[..payload.len()].copy_from_slice(payload);
@@ -729,19 +788,6 @@ mod tests {
         let mut frames = vec![frame(1, false, &[])];
         assert_eq!(replay.next_batch(&mut frames).expect("ok"), Batch::Ended);
         assert!(frames.is_empty());
-    }
-
-    #[test]
-    fn empty_log_ends_at_once() {
-        let mut frames = Vec::new();
-        assert_eq!(
-            replay("").next_batch(&mut frames).expect("ok"),
-            Batch::Ended
-        );
-        assert_eq!(
-            replay("\n\n").next_batch(&mut frames).expect("ok"),
-            Batch::Ended
-        );
     }
 
     #[test]

@@ -219,3 +219,23 @@ fn standard_ids_fit_eleven_bits() {
     let dbc = Dbc::parse(&text, "test.dbc").expect("valid standard id");
     assert!(!dbc.messages()[0].is_extended());
 }
+
+#[test]
+fn a_message_defined_twice_is_named_as_such() {
+    // Issue 13: a duplicated message was reported as "no rolling-counter signal named
+    // Counter" (the signals went to one copy, the checks ran on the other).
+    let valid = with_signals(&format!(
+        " SG_ Value : 0|16@1+ (1,0) [0|0] \"\" B\n{COUNTER_AND_CHECKSUM}"
+    ));
+    let header_first = valid.replace(
+        "BO_ 2365526144 Test: 8 A\n",
+        "BO_ 2365526144 Test: 8 A\n\nBO_ 2365526144 Test: 8 A\n",
+    );
+    let detail = invalid_detail(&header_first);
+    assert!(detail.contains("defined twice"), "{detail}");
+    let whole_copy = format!(
+        "{valid}\nBO_ 2365526144 Test: 8 A\n SG_ Value : 0|16@1+ (1,0) [0|0] \"\" B\n{COUNTER_AND_CHECKSUM}\n"
+    );
+    let detail = invalid_detail(&whole_copy);
+    assert!(detail.contains("defined twice"), "{detail}");
+}

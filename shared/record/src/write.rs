@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Seek, SeekFrom, Write};
-use std::os::unix::fs::OpenOptionsExt;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -79,6 +79,9 @@ impl McapLog<BufWriter<File>> {
             .truncate(true)
             .mode(0o600)
             .open(path)
+            .map_err(open_error)?;
+        // `mode` applies to a new file only: an existing log replaced is made private too.
+        file.set_permissions(std::fs::Permissions::from_mode(0o600))
             .map_err(open_error)?;
         let log = Self::new(BufWriter::new(file), metadata)?;
         Ok(log)

@@ -230,6 +230,15 @@ fn log_files_are_private_to_the_user() {
     log.finish(&[]).unwrap();
     let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o600);
+    // Issue 13: an existing, world-readable log recorded over stayed 0644.
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let log = McapLog::create(&path, &[]).unwrap();
+    log.finish(&[]).unwrap();
+    let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(
+        mode, 0o600,
+        "a log recorded over an existing file is private too"
+    );
 }
 
 #[test]
