@@ -273,3 +273,35 @@ fn a_bad_set_file_is_one_line_naming_file_and_key_with_exit_code_2() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_critical_name_that_is_not_in_the_set_is_refused_before_anything_starts() {
+    // Issue 13, finding 7: `critical = ["contoller", …]` started a supervisor that
+    // could never enable (or that watched nothing).
+    let dir = tempfile::tempdir().unwrap();
+    let status = std::process::Command::new("cp")
+        .arg("-r")
+        .arg(exc_system_tests::workspace().join("config"))
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let supervisor = dir.path().join("config/supervisor.toml");
+    let text = std::fs::read_to_string(&supervisor).unwrap();
+    let misspelt = text.replacen("\"controller\"", "\"contoller\"", 1);
+    assert_ne!(misspelt, text);
+    std::fs::write(&supervisor, misspelt).unwrap();
+    let output = std::process::Command::new(binary("exc"))
+        .args(["launch", "config/sim.toml", "--seconds", "5"])
+        .current_dir(dir.path())
+        .env(exc_messages::channels::PREFIX_ENV, unique_prefix("crit"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("supervisor.toml") && stderr.contains("\"contoller\""),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("started"), "nothing started: {stderr}");
+}

@@ -882,3 +882,42 @@ fn a_frozen_controllers_backlog_is_not_followed_and_a_frozen_supervisor_says_so(
     );
     assert_eq!(halted.halt_reason, HaltReason::SupervisorOverrun);
 }
+
+#[test]
+fn a_second_writer_with_the_sets_prefix_is_refused_and_the_set_digs_on() {
+    // Issue 13, finding 6: `EXC_PREFIX=<set> exc-demo-publisher` published 976 forged
+    // machine states in a second; the controller used them and nothing halted.
+    let prefix = unique_prefix("forge");
+    let config = workspace().join("config");
+    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
+    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
+    let states = bus.subscriber(&channels::MACHINE_STATE).unwrap();
+    let _set = start_set(&prefix, config.to_str().unwrap());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while statuses
+        .latest()
+        .unwrap()
+        .is_none_or(|s| s.state != SupervisorState::Enabled)
+    {
+        assert!(Instant::now() < deadline, "the set did not start");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let output = std::process::Command::new(binary("exc-demo-publisher"))
+        .args(["--rate-hz", "1000", "--count", "1000"])
+        .env(channels::PREFIX_ENV, &prefix)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "the forger ran: {stderr}");
+    assert!(stderr.contains("already has its writer"), "{stderr}");
+    // Every state on the channel is the driver's, and the set is still enabled.
+    std::thread::sleep(Duration::from_millis(200));
+    let mut count = 0;
+    while let Some(state) = states.receive().unwrap() {
+        assert_eq!(state.header.source.as_str(), "sensor-driver");
+        count += 1;
+    }
+    assert!(count > 0);
+    let status = statuses.latest().unwrap().unwrap();
+    assert_eq!(status.state, SupervisorState::Enabled, "{status:?}");
+}

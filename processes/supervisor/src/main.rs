@@ -143,8 +143,23 @@ fn run(args: &Args) -> anyhow::Result<()> {
                             if supervisor.status().state == SupervisorState::Halted =>
                         {
                             let was = supervisor.status().halt_reason;
-                            supervisor.reset();
-                            tracing::info!(by = who, cleared = ?was, "reset");
+                            // Who asked, by pid and executable, is in the log either way.
+                            let exe = executable(r.pid);
+                            match supervisor.reset() {
+                                Ok(()) => tracing::warn!(
+                                    by = who,
+                                    pid = r.pid,
+                                    exe = %exe,
+                                    cleared = ?was,
+                                    "reset"
+                                ),
+                                Err(why) => tracing::warn!(
+                                    by = who,
+                                    pid = r.pid,
+                                    exe = %exe,
+                                    "reset refused: {why}"
+                                ),
+                            }
                         }
                         SupervisorAction::Reset => {}
                         SupervisorAction::Stop => {
@@ -239,4 +254,15 @@ fn alive(pid: u32) -> bool {
             .is_none_or(|state| state != "Z" && state != "X"),
         Err(_) => false,
     }
+}
+
+/// The executable of `pid` (for the log of who reset the machine), or why it is unknown.
+fn executable(pid: u32) -> String {
+    if pid == 0 {
+        return "(no pid given)".into();
+    }
+    std::fs::read_link(format!("/proc/{pid}/exe")).map_or_else(
+        |e| format!("(unknown: {e})"),
+        |path| path.display().to_string(),
+    )
 }

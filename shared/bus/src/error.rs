@@ -6,6 +6,16 @@ pub enum BusError {
     /// The service prefix is not usable.
     #[error(transparent)]
     Prefix(#[from] PrefixError),
+    /// The directory iceoryx2 keeps the set's services in is not private to the user.
+    #[error("iceoryx2 root {path}: {detail} (set {env} to a directory of your own)")]
+    Root {
+        /// The directory.
+        path: String,
+        /// What is wrong with it.
+        detail: String,
+        /// The variable that chooses it.
+        env: &'static str,
+    },
     /// The iceoryx2 node could not be created.
     #[error("cannot create iceoryx2 node {process:?}: {detail}")]
     Node {

@@ -15,6 +15,18 @@ pub const PROCESS_NAME_ENV: &str = "EXC_PROCESS_NAME";
 
 /// Most publishers on one channel (the heartbeat channel has one per process).
 pub(crate) const MAX_PUBLISHERS: usize = 16;
+/// How many processes may write `channel` (DESIGN §1: one writer per channel): every
+/// process beats on the heartbeat channel and any tool may ask the supervisor, but each
+/// other channel has exactly one writer, so that a second one is refused by iceoryx2
+/// itself (a process of the same user with the set's prefix cannot forge machine states).
+pub fn writers_of(channel: &str) -> usize {
+    if channel == channels::HEARTBEAT.name || channel == channels::SUPERVISOR_REQUEST.name {
+        MAX_PUBLISHERS
+    } else {
+        1
+    }
+}
+
 /// Most subscribers on one channel.
 pub(crate) const MAX_SUBSCRIBERS: usize = 16;
 /// Most nodes attached to one service.
@@ -80,7 +92,18 @@ impl Bus {
         // An explicit config: iceoryx2 would otherwise search for a config file and warn
         // that it found none. Its defaults are what we want; every service setting that
         // matters is set explicitly below.
-        let config = Config::default();
+        let mut config = Config::default();
+        let root = private_root()?;
+        let root_text = format!("{}/", root.display());
+        let path =
+            iceoryx2_bb_system_types::path::Path::new(root_text.as_bytes()).map_err(|e| {
+                BusError::Root {
+                    path: root_text.clone(),
+                    detail: format!("not a usable path: {e:?}"),
+                    env: ROOT_ENV,
+                }
+            })?;
+        config.global.set_root_path(&path);
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
@@ -212,7 +235,9 @@ impl Bus {
             .subscriber_max_buffer_size(buffer_for(rate_hz))
             .history_size(buffer_for(rate_hz))
             .enable_safe_overflow(true)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(writers_of(
+                self.prefix.channel_of(service).unwrap_or_default(),
+            ))
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -236,7 +261,7 @@ impl Bus {
             .subscriber_max_buffer_size(CLOUD_BUFFER)
             .history_size(CLOUD_BUFFER)
             .enable_safe_overflow(true)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(1)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -263,6 +288,77 @@ impl Bus {
                 detail: format!("{e:?}"),
             })
     }
+}
+
+/// The environment variable that chooses the directory iceoryx2 keeps a user's process
+/// sets in (default `/tmp/exc-iceoryx2-<uid>/`).
+pub const ROOT_ENV: &str = "EXC_IOX2_ROOT";
+
+/// The directory iceoryx2 keeps this user's services and nodes in: created 0700 if
+/// missing, else it must be a directory (not a link) owned by the user and closed to
+/// everyone else. iceoryx2's shared default (`/tmp/iceoryx2/`) is whoever's created it
+/// first, who could then remove the set's service entries.
+fn private_root() -> Result<std::path::PathBuf, BusError> {
+    use std::os::unix::fs::DirBuilderExt;
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    let path = std::env::var_os(ROOT_ENV)
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(format!("/tmp/exc-iceoryx2-{uid}")));
+    let refuse = |detail: String| BusError::Root {
+        path: path.display().to_string(),
+        detail,
+        env: ROOT_ENV,
+    };
+    if !path.is_absolute() {
+        return Err(refuse("must be an absolute path".into()));
+    }
+    match std::fs::symlink_metadata(&path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::DirBuilder::new()
+                .mode(0o700)
+                .create(&path)
+                .or_else(|e| {
+                    // Another process of this user may have created it just now.
+                    if e.kind() == std::io::ErrorKind::AlreadyExists {
+                        Ok(())
+                    } else {
+                        Err(e)
+                    }
+                })
+                .map_err(|e| refuse(format!("cannot create it: {e}")))?;
+            check_root(
+                &std::fs::symlink_metadata(&path).map_err(|e| refuse(e.to_string()))?,
+                uid,
+            )
+            .map_err(refuse)?;
+        }
+        Err(e) => return Err(refuse(e.to_string())),
+        Ok(meta) => check_root(&meta, uid).map_err(refuse)?,
+    }
+    Ok(path)
+}
+
+/// A root directory is usable if it is a real directory of `uid` that only `uid` can
+/// enter or change.
+fn check_root(meta: &std::fs::Metadata, uid: u32) -> Result<(), String> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    if !meta.file_type().is_dir() {
+        return Err("is not a directory (a link or a file is refused)".into());
+    }
+    if meta.uid() != uid {
+        return Err(format!(
+            "belongs to uid {}, not to you (uid {uid})",
+            meta.uid()
+        ));
+    }
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(format!(
+            "has mode {mode:04o}: others could change the set's services (must be 0700)"
+        ));
+    }
+    Ok(())
 }
 
 /// iceoryx2 keeps one 16-byte node counter in a world-writable segment so that nodes of
@@ -292,6 +388,34 @@ fn harden_global_segment(config: &Config) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_root_that_others_can_change_or_that_is_not_ours_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        // SAFETY: geteuid has no preconditions and cannot fail.
+        let uid = unsafe { libc::geteuid() };
+        let root = dir.path().join("root");
+        std::fs::create_dir(&root).unwrap();
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let meta = std::fs::symlink_metadata(&root).unwrap();
+        assert!(check_root(&meta, uid).unwrap_err().contains("mode 0755"));
+        assert!(
+            check_root(&meta, uid + 1)
+                .unwrap_err()
+                .contains("belongs to uid")
+        );
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).unwrap();
+        check_root(&std::fs::symlink_metadata(&root).unwrap(), uid).unwrap();
+        let link = dir.path().join("link");
+        std::os::unix::fs::symlink(&root, &link).unwrap();
+        let meta = std::fs::symlink_metadata(&link).unwrap();
+        assert!(
+            check_root(&meta, uid)
+                .unwrap_err()
+                .contains("not a directory")
+        );
+    }
 
     #[test]
     fn buffers_hold_a_second_within_bounds() {

@@ -15,10 +15,17 @@ use exc_messages::{Header, LidarPoint, Message, Name, POINT_CLOUD_CAPACITY, Poin
 use crate::BusError;
 
 fn port_error(port: &'static str, service: &str, error: impl std::fmt::Debug) -> BusError {
+    let mut detail = format!("{error:?}");
+    if detail.contains("ExceedsMaxSupportedPublishers") {
+        detail = format!(
+            "{detail}: the channel already has its writer (one writer per channel; is another \
+             process of this set, or another set with the same prefix, running?)"
+        );
+    }
     BusError::Port {
         port,
         service: service.to_owned(),
-        detail: format!("{error:?}"),
+        detail,
     }
 }
 

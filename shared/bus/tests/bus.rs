@@ -269,3 +269,27 @@ fn shared_memory_is_private_to_the_user() {
         assert_eq!(mode & 0o002, 0, "{:?} is writable by others", entry.path());
     }
 }
+
+#[test]
+fn a_channel_has_one_writer_and_a_second_is_refused() {
+    // Issue 13: a second process with the set's prefix published forged machine states
+    // that the controller used.
+    let (a, b) = pair("one-writer");
+    let _writer = a.publisher(&channels::MACHINE_STATE).unwrap();
+    let error = b
+        .publisher(&channels::MACHINE_STATE)
+        .err()
+        .expect("refused");
+    let text = error.to_string();
+    assert!(
+        text.contains("machine_state") && text.contains("already has its writer"),
+        "{text}"
+    );
+    // Subscribers are any number; every process beats on the heartbeat channel.
+    let _reader = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let _beat_a = a.publisher(&channels::HEARTBEAT).unwrap();
+    let _beat_b = b.publisher(&channels::HEARTBEAT).unwrap();
+    // When the writer is gone, a new one may take its place (a restarted process).
+    drop(_writer);
+    let _again = b.publisher(&channels::MACHINE_STATE).unwrap();
+}

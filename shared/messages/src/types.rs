@@ -462,6 +462,9 @@ pub enum HaltReason {
     /// The supervisor's own loop did not run for longer than the state deadline (it was
     /// stopped or starved): what it would measure next is its own lateness.
     SupervisorOverrun,
+    /// A process that is not of the set (it was not there when the set started) joined
+    /// it while it was running.
+    UnknownProcess,
 }
 
 /// Published by the supervisor at a fixed rate and on every change.
@@ -567,6 +570,8 @@ pub struct SupervisorRequest {
     pub action: SupervisorAction,
     /// Why (logged; the halt detail of a stop).
     pub detail: Name,
+    /// The requesting process's pid (logged with its executable; 0 if not given).
+    pub pid: u32,
 }
 
 /// Permission for the sensor driver to forward actuator commands until `valid_until_ns`.

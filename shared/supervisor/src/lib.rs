@@ -182,6 +182,7 @@ pub fn reason_name(reason: HaltReason) -> &'static str {
         HaltReason::JointLimit => "joint_limit",
         HaltReason::Requested => "requested",
         HaltReason::SupervisorOverrun => "supervisor_overrun",
+        HaltReason::UnknownProcess => "unknown_process",
     }
 }
 

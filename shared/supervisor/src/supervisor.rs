@@ -119,7 +119,18 @@ pub struct Supervisor {
     estimate_ns: u64,
     /// When the process's loop last woke.
     last_wake_ns: Option<u64>,
+    /// Every process heard from before the set was enabled (and within a heartbeat
+    /// deadline after): the set's members.
+    members: Vec<Name>,
+    /// When the set was first enabled.
+    enabled_at_ns: Option<u64>,
+    /// The newest state's joint rates (rad/s).
+    last_rates_rad_s: Option<[f64; 3]>,
 }
+
+/// Below this rate a joint holds (rad/s; estimate: digging moves the joints at 0.1–0.5
+/// rad/s, a held machine's rates are sensor noise of a few mrad/s).
+pub const HOLD_RATE_RAD_S: f64 = 0.02;
 
 fn range_error(key: &'static str, value: f64, allowed: &'static str) -> SupervisorError {
     SupervisorError::Range {
@@ -249,6 +260,9 @@ impl Supervisor {
             machine_ns: 0,
             estimate_ns: 0,
             last_wake_ns: None,
+            members: Vec::new(),
+            enabled_at_ns: None,
+            last_rates_rad_s: None,
         })
     }
 
@@ -286,6 +300,19 @@ impl Supervisor {
         {
             let who = heartbeat.header.source.as_str().to_owned();
             self.trip(HaltReason::Requested, format!("{who} stopping"), now_ns);
+        }
+        // A process first heard from well after the set was enabled is not of the set
+        // (a second process with the set's prefix): the machine stops.
+        let source = heartbeat.header.source;
+        if !self.members.contains(&source) {
+            let late = self
+                .enabled_at_ns
+                .is_some_and(|t| now_ns.saturating_sub(t) > self.config.heartbeat_deadline_ns);
+            if late {
+                let detail = format!("{} joined", source.as_str());
+                self.trip(HaltReason::UnknownProcess, detail, now_ns);
+            }
+            self.members.push(source);
         }
         if let Some(w) = self
             .watched
@@ -325,6 +352,7 @@ impl Supervisor {
     /// A machine-state sample, received at `now_ns`.
     pub fn on_state(&mut self, state: &MachineState, now_ns: u64) {
         self.last_state_ns = Some(now_ns);
+        self.last_rates_rad_s = Some(state.joint_rate_rad_s);
         self.machine_ns = self.machine_ns.max(state.header.stamp_ns);
         let invalid_ns = match self.clock {
             MachineClock::Realtime => now_ns,
@@ -372,9 +400,28 @@ impl Supervisor {
         self.trip(HaltReason::Requested, detail.to_owned(), now_ns);
     }
 
-    /// Clears a latched halt (`exc reset`); counts and the force maximum are kept. The
-    /// supervisor goes back to `Starting` and re-enables once everything is fresh again.
-    pub fn reset(&mut self) {
+    /// Clears a latched halt (`exc reset`) if the machine holds still (every measured
+    /// joint rate below [`HOLD_RATE_RAD_S`] in the newest state); otherwise says why not
+    /// and keeps the halt. Counts and the force maximum are kept. The supervisor goes
+    /// back to `Starting` and re-enables once everything is fresh again.
+    pub fn reset(&mut self) -> Result<(), String> {
+        let Some(rates) = self.last_rates_rad_s else {
+            return Err("no machine state yet: the machine is not known to hold".into());
+        };
+        if let Some(rate) = rates
+            .iter()
+            .find(|r| r.is_nan() || r.abs() >= HOLD_RATE_RAD_S)
+        {
+            return Err(format!(
+                "the machine is still moving (a joint at {rate:.3} rad/s; it must hold, \
+                 below {HOLD_RATE_RAD_S} rad/s)"
+            ));
+        }
+        self.clear_halt();
+        Ok(())
+    }
+
+    fn clear_halt(&mut self) {
         let s = &mut self.status;
         s.halt_reason = HaltReason::None;
         s.halt_detail = Name::EMPTY;
@@ -417,6 +464,7 @@ impl Supervisor {
             && self.ready(now_ns)
         {
             self.status.state = SupervisorState::Enabled;
+            self.enabled_at_ns.get_or_insert(now_ns);
         }
         let enabled = match self.mode {
             SupervisorMode::Enforce => self.status.state == SupervisorState::Enabled,
@@ -629,6 +677,49 @@ mod tests {
     }
 
     #[test]
+    fn a_reset_clears_a_halt_only_while_the_machine_holds() {
+        // Issue 13: `exc reset` re-enabled a machine mid-dig within 0.5 ms.
+        let mut s = running("enforce");
+        s.request_stop("test", 2 * MS);
+        assert_eq!(s.tick(2 * MS).status.state, SupervisorState::Halted);
+        let mut moving = state();
+        moving.joint_rate_rad_s = [0.0, -0.3, 0.0];
+        s.on_state(&moving, 3 * MS);
+        let why = s.reset().unwrap_err();
+        assert!(
+            why.contains("still moving") && why.contains("-0.300"),
+            "{why}"
+        );
+        assert_eq!(s.tick(3 * MS).status.state, SupervisorState::Halted, "kept");
+        s.on_state(&state(), 4 * MS);
+        s.reset().unwrap();
+        assert!(s.tick(4 * MS).lease.enabled);
+    }
+
+    #[test]
+    fn a_process_that_joins_the_running_set_halts_it() {
+        // Issue 13: a second process with the set's prefix joined a running set unseen.
+        let mut s = running("enforce");
+        // Within a heartbeat deadline of the start a late member is one (it was starting).
+        s.on_heartbeat(&heartbeat("sim", ProcessState::Running), 100 * MS);
+        s.on_state(&state(), 150 * MS);
+        assert!(s.tick(150 * MS).lease.enabled);
+        s.on_heartbeat(&heartbeat("sim", ProcessState::Running), 300 * MS);
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 300 * MS);
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 300 * MS);
+        s.on_state(&state(), 300 * MS);
+        assert!(s.tick(300 * MS).lease.enabled);
+        s.on_heartbeat(
+            &heartbeat("demo-publisher", ProcessState::Running),
+            400 * MS,
+        );
+        let out = s.tick(400 * MS);
+        assert_eq!(out.status.halt_reason, HaltReason::UnknownProcess);
+        assert_eq!(out.status.halt_detail.as_str(), "demo-publisher joined");
+        assert!(!out.lease.enabled);
+    }
+
+    #[test]
     fn a_supervisor_that_did_not_run_halts_on_its_own_overrun() {
         // Issue 13: a supervisor stopped for 200 ms halted with "stale_state (200.8 ms
         // old)", blaming the machine for its own absence.
@@ -731,7 +822,7 @@ mod tests {
             s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 300 * MS);
             s.on_state(&state(), 300 * MS);
             assert!(!s.tick(300 * MS).lease.enabled, "{reason:?} latched");
-            s.reset();
+            s.reset().unwrap();
             if reason == HaltReason::ProcessDead {
                 s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 300 * MS);
             }

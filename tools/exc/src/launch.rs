@@ -174,11 +174,56 @@ pub fn load(path: &Path) -> Result<ProcessSet, InputError> {
             restart_limit,
         });
     }
+    check_critical_names(&processes, &file.to_string())?;
     Ok(ProcessSet {
         name: parsed.set.name,
         stop_timeout: Duration::from_secs_f64(parsed.set.stop_timeout_s),
         processes,
     })
+}
+
+/// The supervisor of a set halts on the death or silence of the processes its
+/// `supervisor.toml` calls critical, by the names they beat under (their names in the set
+/// file): a name that is not one of the set's would keep the machine from ever enabling,
+/// or watch nothing. Checked before anything starts.
+fn check_critical_names(processes: &[Resolved], file: &str) -> Result<(), InputError> {
+    let names: Vec<&str> = processes.iter().map(|p| p.spec.name.as_str()).collect();
+    for process in processes
+        .iter()
+        .filter(|p| p.spec.binary == "exc-supervisor")
+    {
+        let args = &process.spec.args;
+        let dir = args
+            .iter()
+            .position(|a| a == "--config")
+            .and_then(|i| args.get(i + 1))
+            .map_or("config", String::as_str);
+        let path = Path::new(dir).join("supervisor.toml");
+        // An unreadable file is the supervisor's own error to report when it starts.
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let Ok(table) = text.parse::<toml::Table>() else {
+            continue;
+        };
+        let critical = table
+            .get("critical")
+            .and_then(toml::Value::as_array)
+            .into_iter()
+            .flatten()
+            .filter_map(toml::Value::as_str);
+        for name in critical {
+            if !names.contains(&name) {
+                return Err(InputError(format!(
+                    "{}: critical = [.., {name:?}, ..] is not a process of the set {file} \
+                     (its processes: {})",
+                    path.display(),
+                    names.join(", ")
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn is_executable(path: &Path) -> bool {

@@ -41,6 +41,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let request = SupervisorRequest {
         action: SupervisorAction::Reset,
         detail: Name::new("exc reset"),
+        pid: std::process::id(),
         ..Default::default()
     };
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
