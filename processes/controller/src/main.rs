@@ -113,6 +113,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         ClockMode::Realtime => &realtime,
         ClockMode::Lockstep => &lockstep,
     };
+    exc_bus::realtime::request(args.clock == ClockMode::Realtime).map_err(anyhow::Error::msg)?;
     let process = ProcessLoop::new(&bus, clock)?;
     let on_state =
         process.on_data_within(&states, Duration::from_millis(args.state_deadline_ms))?;
@@ -183,12 +184,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 } else {
                     let before = states.received();
                     backlog.extend(states.latest()?);
-                    let skipped = states.received() - before;
-                    if skipped > 1 {
-                        tracing::warn!(
-                            skipped = skipped - 1,
-                            "woke up behind: answering only the newest state"
-                        );
+                    // A state or two behind is scheduling; more is worth a line.
+                    let skipped = (states.received() - before).saturating_sub(1);
+                    if skipped >= BEHIND_WARN {
+                        tracing::warn!(skipped, "woke up behind: answering only the newest state");
                     }
                 }
                 for state in backlog {
@@ -242,6 +241,9 @@ struct StatusOut {
     last: Option<(u64, CyclePhase)>,
     since_last: u32,
 }
+
+/// States skipped in one wake-up from which a controller that fell behind says so.
+const BEHIND_WARN: u64 = 5;
 
 /// Steps between two unchanged statuses (100 ms at 1 kHz).
 const STATUS_EVERY: u32 = 100;

@@ -161,6 +161,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         ClockMode::Realtime => &realtime,
         ClockMode::Lockstep => &lockstep,
     };
+    exc_bus::realtime::request(args.clock == ClockMode::Realtime).map_err(anyhow::Error::msg)?;
     let process = ProcessLoop::new(&bus, clock)?.with_period(Duration::from_millis(1))?;
     let silence_ns = writer.config().command_max_age_ns;
     let mut out = Output {

@@ -65,6 +65,7 @@ fn simulate(args: &Args) -> anyhow::Result<()> {
     match args.clock {
         ClockMode::Realtime => {
             let clock = RealtimeClock;
+            exc_bus::realtime::request(true).map_err(anyhow::Error::msg)?;
             let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
             process.run(|wake| {
                 if !wake.is_tick() {

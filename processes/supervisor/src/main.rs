@@ -88,6 +88,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
 
     let clock = RealtimeClock;
+    exc_bus::realtime::request(args.clock == ClockMode::Realtime).map_err(anyhow::Error::msg)?;
     let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
     let on_heartbeat = process.on_data(&heartbeats)?;
     let on_state = process.on_data(&states)?;
@@ -228,6 +229,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
         })();
         Flow::stop_on_error(result, &mut failure)
     })?;
+    tracing::info!(
+        late_wakes = supervisor.late_wakes(),
+        "supervisor stopped (late wakes: past the state deadline, within the overrun)"
+    );
     match failure {
         Some(error) => Err(error),
         None => Ok(()),

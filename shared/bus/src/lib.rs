@@ -43,6 +43,7 @@ mod error;
 pub mod logging;
 mod node;
 mod pubsub;
+pub mod realtime;
 mod run;
 pub mod shutdown;
 mod timer;

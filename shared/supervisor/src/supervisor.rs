@@ -21,6 +21,11 @@ pub struct SupervisorConfig {
     pub state_deadline_ns: u64,
     /// A critical process whose last heartbeat is older than this is silent (ns).
     pub heartbeat_deadline_ns: u64,
+    /// The supervisor's own loop not run for longer than this is a halt of its own
+    /// (`supervisor_overrun`, ns; in state_deadline_ns..=heartbeat_deadline_ns). A shorter
+    /// absence past the state deadline is counted and not blamed on the state: the
+    /// leases it did not renew had stopped the machine meanwhile.
+    pub overrun_ns: u64,
     /// How long each enable lease is valid (ns, ≤ 10 ms: DESIGN §10).
     pub lease_ns: u64,
     /// Invalid machine state (validity flags down, NaN, out of range) tolerated this long
@@ -126,6 +131,8 @@ pub struct Supervisor {
     enabled_at_ns: Option<u64>,
     /// The newest state's joint rates (rad/s).
     last_rates_rad_s: Option<[f64; 3]>,
+    /// Wake-ups later than the state deadline but within the overrun (counted, not halts).
+    overruns: u64,
 }
 
 /// Below this rate a joint holds (rad/s; estimate: digging moves the joints at 0.1–0.5
@@ -177,6 +184,16 @@ impl Supervisor {
                     config.heartbeat_deadline_ns,
                     ms(HEARTBEAT_PERIOD_NS),
                     ms(MAX_HEARTBEAT_DEADLINE_NS)
+                ),
+            );
+        }
+        if !(config.state_deadline_ns..=config.heartbeat_deadline_ns).contains(&config.overrun_ns) {
+            return setting(
+                "supervisor.overrun_ns",
+                format!(
+                    "{} ns must be between the state deadline ({} ns) and the heartbeat \
+                     deadline ({} ns)",
+                    config.overrun_ns, config.state_deadline_ns, config.heartbeat_deadline_ns
                 ),
             );
         }
@@ -263,6 +280,7 @@ impl Supervisor {
             members: Vec::new(),
             enabled_at_ns: None,
             last_rates_rad_s: None,
+            overruns: 0,
         })
     }
 
@@ -278,6 +296,11 @@ impl Supervisor {
             MachineClock::Realtime => self.config.state_deadline_ns,
             MachineClock::Lockstep => self.config.heartbeat_deadline_ns,
         }
+    }
+
+    /// Wake-ups later than the state deadline that were not yet an overrun halt.
+    pub fn late_wakes(&self) -> u64 {
+        self.overruns
     }
 
     /// The configuration it runs with.
@@ -332,9 +355,20 @@ impl Supervisor {
     pub fn on_wake(&mut self, now_ns: u64) {
         if let Some(last) = self.last_wake_ns {
             let gap_ns = now_ns.saturating_sub(last);
-            if gap_ns > self.state_deadline_ns() && self.status.state != SupervisorState::Starting {
+            let running = self.status.state != SupervisorState::Starting;
+            // (In lockstep the machine waits for a late loop: nothing below the
+            // heartbeat deadline is an overrun there.)
+            let overrun_ns = self.config.overrun_ns.max(self.state_deadline_ns());
+            if gap_ns > overrun_ns && running {
                 let detail = format!("loop stalled {:.1} ms", gap_ns as f64 * 1e-6);
                 self.trip(HaltReason::SupervisorOverrun, detail, now_ns);
+            } else if gap_ns > self.state_deadline_ns() {
+                // Away past the state deadline but not past the overrun: the state's age
+                // is the supervisor's own, and is counted from its return.
+                self.overruns = self.overruns.saturating_add(1);
+                if let Some(t) = self.last_state_ns.as_mut() {
+                    *t = (*t).max(now_ns);
+                }
             }
         }
         self.last_wake_ns = Some(self.last_wake_ns.map_or(now_ns, |t| t.max(now_ns)));
@@ -573,6 +607,7 @@ mod tests {
             force_limit_n: 300e3,
             state_deadline_ns: 20 * MS,
             heartbeat_deadline_ns: 200 * MS,
+            overrun_ns: 100 * MS,
             lease_ns: 10 * MS,
             invalid_tolerance_ns: 5 * MS,
             joint_limit_margin_rad: 0.05,
@@ -732,12 +767,15 @@ mod tests {
         assert_eq!(out.status.halt_reason, HaltReason::SupervisorOverrun);
         assert!(out.status.halt_detail.as_str().contains("200.0 ms"));
         assert!(!out.lease.enabled);
-        // Within the state deadline (20 ms) a late wake-up is not an overrun.
+        // Past the state deadline (20 ms) but within the overrun (100 ms): counted, and
+        // the state's age is not blamed for the supervisor's absence.
         let mut s = running("enforce");
         s.on_wake(MS);
-        s.on_state(&state(), 19 * MS);
-        s.on_wake(20 * MS);
-        assert!(s.tick(20 * MS).lease.enabled);
+        s.on_state(&state(), MS);
+        s.on_wake(60 * MS);
+        let out = s.tick(60 * MS);
+        assert!(out.lease.enabled, "{:?}", out.status.halt_reason);
+        assert_eq!(s.late_wakes(), 1);
     }
 
     #[test]
@@ -885,7 +923,7 @@ mod tests {
     fn dangerous_settings_are_refused_with_the_reason() {
         // Issue 13: each of these started a supervisor that could never halt on it.
         type Edit = fn(&mut SupervisorConfig);
-        let cases: [(Edit, &str, &str); 10] = [
+        let cases: [(Edit, &str, &str); 11] = [
             (
                 |c| c.state_deadline_ns = u64::MAX,
                 "state_deadline_ns",
@@ -910,6 +948,11 @@ mod tests {
                 |c| c.invalid_tolerance_ns = u64::MAX,
                 "invalid_tolerance_ns",
                 "state deadline",
+            ),
+            (
+                |c| c.overrun_ns = 5 * MS,
+                "overrun_ns",
+                "between the state deadline",
             ),
             (
                 |c| c.force_limit_n = 1e300,
@@ -938,6 +981,8 @@ mod tests {
         // The shipped values pass (a deadline at its bounds too).
         let mut c = config("enforce");
         c.state_deadline_ns = 500 * MS;
+        c.heartbeat_deadline_ns = 500 * MS;
+        c.overrun_ns = 500 * MS;
         c.invalid_tolerance_ns = 500 * MS;
         c.force_limit_n = 1.4e6;
         Supervisor::new(c, joints()).unwrap();

@@ -61,6 +61,10 @@ pub struct Args {
     /// Record every channel to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Do not ask for real-time scheduling (SCHED_FIFO and locked memory, which the 1 kHz
+    /// processes ask for in realtime when permitted; see the README). Sets EXC_RT=off.
+    #[arg(long)]
+    no_rt: bool,
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -90,6 +94,10 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         .into());
     }
     launch::status_to_stderr();
+    if args.no_rt {
+        // SAFETY: single-threaded here; the children inherit it.
+        unsafe { std::env::set_var(exc_bus::realtime::RT_ENV, "off") };
+    }
     let mut set = launch::load(&args.config)?;
     let config_dir = PathBuf::from("config");
     let scenario = Scenario::load(&config_dir.join("scenarios"), &args.scenario, &args.sets)
