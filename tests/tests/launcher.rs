@@ -155,7 +155,13 @@ fn starts_in_order_and_stops_in_reverse_order_on_sigint() {
     launched.signal(libc::SIGINT);
     let status = launched.wait(Duration::from_secs(10));
     let took = sent.elapsed();
-    assert!(status.success(), "{status}\n{}", launched.seen.join("\n"));
+    // Stopped in order, and the exit code says it was interrupted (130 for SIGINT).
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "{status}\n{}",
+        launched.seen.join("\n")
+    );
     assert!(took < Duration::from_millis(2500), "stop took {took:?}");
     let order: Vec<_> = launched
         .seen
@@ -225,7 +231,12 @@ fn a_relaunch_after_sigkill_of_everything_starts_clean() {
     std::thread::sleep(Duration::from_millis(1000));
     second.signal(libc::SIGTERM);
     let status = second.wait(Duration::from_secs(10));
-    assert!(status.success(), "{status}\n{}", second.seen.join("\n"));
+    assert_eq!(
+        status.code(),
+        Some(143),
+        "{status}\n{}",
+        second.seen.join("\n")
+    );
     let read = exc_record::read_log(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(read.truncated, None);
     let seqs: Vec<u64> = read

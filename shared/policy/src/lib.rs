@@ -290,6 +290,17 @@ impl Policy {
                 ));
             }
         }
+        // A plan carries at most 64 basis weights per dimension (exc-messages
+        // `DMP_MAX_BASIS`); the output size is computed from it.
+        if !(2..=64).contains(&card.dmp.basis) {
+            return Err(format!(
+                "`dmp.basis` = {}: must be in 2..=64 (config/dmp.toml's range)",
+                card.dmp.basis
+            ));
+        }
+        if card.layers.iter().any(|&n| n == 0 || n > 1 << 16) {
+            return Err(format!("layers {:?}: sizes in 1..=65536", card.layers));
+        }
         if card.layers.len() < 2 {
             return Err(format!(
                 "layers {:?}: needs inputs and outputs",
