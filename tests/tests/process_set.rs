@@ -549,6 +549,7 @@ fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
     let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
     let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
     let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
+    let states = bus.subscriber(&channels::MACHINE_STATE).unwrap();
     let mut requests = bus.publisher(&channels::SUPERVISOR_REQUEST).unwrap();
     let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
     let _set = start_set(&prefix, config.to_str().unwrap());
@@ -602,12 +603,24 @@ fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
         state() == Some(SupervisorState::Enabled)
     });
     while to_machine.receive().unwrap().is_some() {}
+    let followed = std::cell::Cell::new(None);
     wait("following again", &|| {
-        to_machine
-            .receive()
-            .unwrap()
-            .is_some_and(|batch| !is_stop(&dbc, &batch))
+        let batch = to_machine.receive().unwrap();
+        if let Some(batch) = batch.filter(|b| !is_stop(&dbc, b)) {
+            followed.set(Some(batch));
+        }
+        followed.get().is_some()
     });
+    // The controller started over from where the machine stood (issue 13: it followed
+    // the plan from wherever its time had run on to during the halt): the first followed
+    // reference is at the measured angles.
+    let batch = followed.get().unwrap();
+    let decoded = dbc.decode(&batch.frames.as_slice()[0]).unwrap();
+    let refs = excavator::signal::JOINT_ANGLE_REFS.map(|s| decoded.get(s).unwrap());
+    let measured = states.latest().unwrap().unwrap().joint_angle_rad;
+    for (r, m) in refs.iter().zip(measured) {
+        assert!((r - m).abs() < 0.05, "reference {refs:?} vs measured {measured:?}");
+    }
     // A second reset has nothing to clear.
     let output = std::process::Command::new(binary("exc"))
         .args(["reset"])

@@ -99,6 +99,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         channels::NOMINAL_PLAN.rate_hz,
         Replay::LastSecond,
     )?;
+    let supervisor = bus.subscriber(&channels::SUPERVISOR_STATUS)?;
     let mut commands = bus.publisher(&channels::JOINT_COMMAND)?;
     let mut estimates = bus.publisher(&channels::FORCE_ESTIMATE)?;
     let mut status = StatusOut {
@@ -118,6 +119,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let on_state =
         process.on_data_within(&states, Duration::from_millis(args.state_deadline_ms))?;
     let on_plan = process.on_data(&plans)?;
+    let on_supervisor = process.on_data(&supervisor)?;
     tracing::info!(mode = ?args.mode, soil = %args.soil, "controlling");
     let mut failure = None;
     let mut last_hold = String::new();
@@ -149,6 +151,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
     };
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
+            if wake.is(&on_supervisor) {
+                while let Some(s) = supervisor.receive()? {
+                    if controller.on_supervisor(s.state) {
+                        tracing::warn!(
+                            "the halt was cleared: starting over from where the machine stands"
+                        );
+                        refused_cycle = None;
+                    }
+                }
+            }
             if wake.is(&on_plan) {
                 while let Some(plan) = plans.receive()? {
                     // The planner re-offers its plan until the next cycle's; the cycle in

@@ -146,7 +146,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                             let was = supervisor.status().halt_reason;
                             // Who asked, by pid and executable, is in the log either way.
                             let exe = executable(r.pid);
-                            match supervisor.reset() {
+                            match supervisor.reset(now) {
                                 Ok(()) => tracing::warn!(
                                     by = who,
                                     pid = r.pid,

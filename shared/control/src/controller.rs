@@ -2,8 +2,8 @@
 
 use exc_dmp::{Coupling, DmpConfig, DmpState, TipDmp};
 use exc_messages::{
-    CyclePhase, ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan, TipPose,
-    TipWrench,
+    CyclePhase, ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan,
+    SupervisorState, TipPose, TipWrench,
 };
 use exc_model::{ExcavatorModel, JointLimits, Kinematics};
 use exc_modulator::{ForcePattern, Modulator, ModulatorOutput};
@@ -99,6 +99,8 @@ pub struct Controller {
     plan: Option<ActivePlan>,
     hold_at: Option<Vector3<f64>>,
     last_ref: Option<Vector3<f64>>,
+    /// The supervisor's last reported state was `Halted`.
+    supervisor_halted: bool,
     seq: u64,
     stats: ControlStats,
     transfer: TransferConfig,
@@ -181,6 +183,7 @@ impl Controller {
             plan: None,
             hold_at: None,
             last_ref: None,
+            supervisor_halted: false,
             seq: 0,
             stats: ControlStats::default(),
             transfer,
@@ -231,6 +234,25 @@ impl Controller {
                 Err(e)
             }
         }
+    }
+
+    /// The supervisor's state, as its status says. When a halt is cleared (`exc reset`:
+    /// halted, then anything else) the controller forgets its plan, any transfer under way
+    /// and its last reference: the plan's time ran on while the machine held under stop
+    /// frames, so following it again would jump. The next plan (the planner re-offers the
+    /// cycle's) starts with a return from where the machine stands. True when it did.
+    pub fn on_supervisor(&mut self, state: SupervisorState) -> bool {
+        let was_halted = std::mem::replace(
+            &mut self.supervisor_halted,
+            state == SupervisorState::Halted,
+        );
+        if was_halted && state != SupervisorState::Halted {
+            self.plan = None;
+            self.stage = None;
+            self.last_ref = None;
+            return true;
+        }
+        false
     }
 
     /// The cycle of the plan being followed.
@@ -809,6 +831,37 @@ mod tests {
             valid: Validity::ALL,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_cleared_halt_makes_the_controller_start_over_from_where_the_machine_stands() {
+        // Issue 13: after `exc reset` the controller followed the plan from wherever its
+        // time had run on to during the halt.
+        let (mut c, plan) = controller(ControlMode::Nominal);
+        c.set_plan(&plan).unwrap();
+        for seq in 1..=2000 {
+            c.step(&state_at_rest(seq, [0.0; 3]));
+        }
+        assert!(c.plan_elapsed_s().unwrap() > 1.0);
+        assert!(!c.on_supervisor(SupervisorState::Enabled));
+        assert!(!c.on_supervisor(SupervisorState::Halted));
+        assert_eq!(
+            c.plan_cycle(),
+            Some(plan.cycle),
+            "a halt alone changes nothing"
+        );
+        assert!(c.on_supervisor(SupervisorState::Starting), "the reset");
+        assert!(c.awaits_plan() && c.plan_cycle().is_none());
+        // The machine stands 0.1 rad off on the boom: the re-offered plan begins with a
+        // return that starts there, not at the old reference.
+        let mut moved = state_at_rest(2001, [0.0; 3]);
+        moved.joint_angle_rad[0] += 0.1;
+        c.set_plan(&plan).unwrap();
+        let out = c.step(&moved);
+        assert_eq!(c.phase(), CyclePhase::Returning);
+        let first = out.command.joint_angle_ref_rad[0];
+        assert!((first - moved.joint_angle_rad[0]).abs() < 0.01, "{first}");
+        assert!(!c.on_supervisor(SupervisorState::Enabled));
     }
 
     #[test]

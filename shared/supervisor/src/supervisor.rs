@@ -133,7 +133,14 @@ pub struct Supervisor {
     last_rates_rad_s: Option<[f64; 3]>,
     /// Wake-ups later than the state deadline but within the overrun (counted, not halts).
     overruns: u64,
+    /// When a halt was last cleared: the set re-enables [`RESET_SETTLE_NS`] after it at
+    /// the earliest, so that the controller has heard of it and started over.
+    reset_at_ns: Option<u64>,
 }
+
+/// How long after a reset the supervisor stays `Starting` (ns): five of its status
+/// periods, so that the controller has the news (and drops its plan) before any lease.
+pub const RESET_SETTLE_NS: u64 = 50_000_000;
 
 /// Below this rate a joint holds (rad/s; estimate: digging moves the joints at 0.1–0.5
 /// rad/s, a held machine's rates are sensor noise of a few mrad/s).
@@ -281,6 +288,7 @@ impl Supervisor {
             enabled_at_ns: None,
             last_rates_rad_s: None,
             overruns: 0,
+            reset_at_ns: None,
         })
     }
 
@@ -438,7 +446,7 @@ impl Supervisor {
     /// joint rate below [`HOLD_RATE_RAD_S`] in the newest state); otherwise says why not
     /// and keeps the halt. Counts and the force maximum are kept. The supervisor goes
     /// back to `Starting` and re-enables once everything is fresh again.
-    pub fn reset(&mut self) -> Result<(), String> {
+    pub fn reset(&mut self, now_ns: u64) -> Result<(), String> {
         let Some(rates) = self.last_rates_rad_s else {
             return Err("no machine state yet: the machine is not known to hold".into());
         };
@@ -452,6 +460,7 @@ impl Supervisor {
             ));
         }
         self.clear_halt();
+        self.reset_at_ns = Some(now_ns);
         Ok(())
     }
 
@@ -546,7 +555,10 @@ impl Supervisor {
             .last_state_ns
             .is_some_and(|t| now_ns.saturating_sub(t) <= self.state_deadline_ns())
             && self.invalid_since_ns.is_none();
-        processes && state
+        let settled = self
+            .reset_at_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) >= RESET_SETTLE_NS);
+        processes && state && settled
     }
 
     fn invalid_reason(&self, state: &MachineState) -> Option<&'static str> {
@@ -720,15 +732,22 @@ mod tests {
         let mut moving = state();
         moving.joint_rate_rad_s = [0.0, -0.3, 0.0];
         s.on_state(&moving, 3 * MS);
-        let why = s.reset().unwrap_err();
+        let why = s.reset(3 * MS).unwrap_err();
         assert!(
             why.contains("still moving") && why.contains("-0.300"),
             "{why}"
         );
         assert_eq!(s.tick(3 * MS).status.state, SupervisorState::Halted, "kept");
         s.on_state(&state(), 4 * MS);
-        s.reset().unwrap();
-        assert!(s.tick(4 * MS).lease.enabled);
+        s.reset(4 * MS).unwrap();
+        assert!(
+            !s.tick(4 * MS).lease.enabled,
+            "settling: the controller hears first"
+        );
+        s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 54 * MS);
+        s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 54 * MS);
+        s.on_state(&state(), 54 * MS);
+        assert!(s.tick(54 * MS).lease.enabled);
     }
 
     #[test]
@@ -860,11 +879,11 @@ mod tests {
             s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 300 * MS);
             s.on_state(&state(), 300 * MS);
             assert!(!s.tick(300 * MS).lease.enabled, "{reason:?} latched");
-            s.reset().unwrap();
-            if reason == HaltReason::ProcessDead {
-                s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 300 * MS);
-            }
-            assert!(s.tick(300 * MS).lease.enabled, "{reason:?} reset");
+            s.reset(300 * MS).unwrap();
+            s.on_heartbeat(&heartbeat("controller", ProcessState::Running), 350 * MS);
+            s.on_heartbeat(&heartbeat("sensor-driver", ProcessState::Running), 350 * MS);
+            s.on_state(&state(), 350 * MS);
+            assert!(s.tick(350 * MS).lease.enabled, "{reason:?} reset");
         }
     }
 
