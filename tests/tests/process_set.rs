@@ -619,7 +619,10 @@ fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
     let refs = excavator::signal::JOINT_ANGLE_REFS.map(|s| decoded.get(s).unwrap());
     let measured = states.latest().unwrap().unwrap().joint_angle_rad;
     for (r, m) in refs.iter().zip(measured) {
-        assert!((r - m).abs() < 0.05, "reference {refs:?} vs measured {measured:?}");
+        assert!(
+            (r - m).abs() < 0.05,
+            "reference {refs:?} vs measured {measured:?}"
+        );
     }
     // A second reset has nothing to clear.
     let output = std::process::Command::new(binary("exc"))
