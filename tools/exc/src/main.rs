@@ -59,7 +59,8 @@ enum Command {
     Experiments(experiments::Args),
     /// A log as a Markdown report with SVG plots (force vs pattern, tip path, payload).
     Report(report::Args),
-    /// Rewrite a truncated MCAP log (a killed recorder, a full disk) into a valid one.
+    /// Rewrite a truncated or damaged MCAP log (a killed recorder, a full disk, a flipped
+    /// byte) into a valid one, keeping every readable message and saying what was dropped.
     Recover(recover::Args),
     /// Measure latency and throughput (DESIGN §12).
     Bench(bench::Args),

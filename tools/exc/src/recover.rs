@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use crate::InputError;
 
-/// Rewrite a truncated MCAP log into a complete one.
+/// Rewrite a truncated or damaged MCAP log into a complete one.
 #[derive(clap::Args)]
 pub struct Args {
     /// The damaged log.
