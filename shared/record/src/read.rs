@@ -54,42 +54,28 @@ fn check_magic(bytes: &[u8]) -> Result<(), LogError> {
 /// Reads every message and metadata record of `bytes`, stopping cleanly at a truncation
 /// and reading on past a damaged chunk (which [`ReadLog::damage`] names).
 pub fn read_log(bytes: &[u8]) -> Result<ReadLog, LogError> {
-    check_magic(bytes)?;
-    let mut log = ReadLog::default();
     let mut messages = Vec::new();
-    let mut metadata = BTreeMap::new();
-    let walked = walk(bytes, |item| {
-        match item {
-            Item::Message {
-                channel,
-                header,
-                data,
-            } => {
-                let json = serde_json::from_slice(data).unwrap_or_else(|error| {
-                    serde_json::Value::String(format!("undecodable JSON: {error}"))
-                });
-                messages.push(LogMessage {
-                    topic: channel.topic.clone(),
-                    schema: channel
-                        .schema
-                        .as_ref()
-                        .map(|s| s.name.clone())
-                        .unwrap_or_default(),
-                    log_time_ns: header.log_time,
-                    json,
-                });
-            }
-            Item::Metadata(m) => {
-                metadata.insert(m.name, m.metadata);
-            }
-        }
-        Ok(())
+    let summary = messages_of(bytes, |channel, log_time_ns, data| {
+        let json = serde_json::from_slice(data).unwrap_or_else(|error| {
+            serde_json::Value::String(format!("undecodable JSON: {error}"))
+        });
+        messages.push(LogMessage {
+            topic: channel.topic.clone(),
+            schema: channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default(),
+            log_time_ns,
+            json,
+        });
     })?;
-    log.messages = messages;
-    log.metadata = metadata;
-    log.truncated = walked.truncated;
-    log.damage = walked.damage;
-    Ok(log)
+    Ok(ReadLog {
+        messages,
+        metadata: summary.metadata,
+        truncated: summary.truncated,
+        damage: summary.damage,
+    })
 }
 
 /// What [`visit_log`] found besides the messages.
@@ -112,8 +98,18 @@ pub fn visit_log(
     bytes: &[u8],
     mut visit: impl FnMut(&str, u64, &[u8]),
 ) -> Result<LogSummary, LogError> {
+    messages_of(bytes, |channel, log_time_ns, data| {
+        visit(&channel.topic, log_time_ns, data)
+    })
+}
+
+/// The walk both readers share: each message with its channel to `on_message`, the
+/// metadata records, channel metadata, truncation and damage into the summary.
+fn messages_of(
+    bytes: &[u8],
+    mut on_message: impl FnMut(&mcap::Channel<'static>, u64, &[u8]),
+) -> Result<LogSummary, LogError> {
     check_magic(bytes)?;
-    let mut summary = LogSummary::default();
     let mut metadata = BTreeMap::new();
     let mut channel_metadata = BTreeMap::new();
     let walked = walk(bytes, |item| {
@@ -126,7 +122,7 @@ pub fn visit_log(
                 if !channel_metadata.contains_key(&channel.topic) {
                     channel_metadata.insert(channel.topic.clone(), channel.metadata.clone());
                 }
-                visit(&channel.topic, header.log_time, data);
+                on_message(channel, header.log_time, data);
             }
             Item::Metadata(m) => {
                 metadata.insert(m.name, m.metadata);
@@ -134,11 +130,12 @@ pub fn visit_log(
         }
         Ok(())
     })?;
-    summary.metadata = metadata;
-    summary.channel_metadata = channel_metadata;
-    summary.truncated = walked.truncated;
-    summary.damage = walked.damage;
-    Ok(summary)
+    Ok(LogSummary {
+        metadata,
+        channel_metadata,
+        truncated: walked.truncated,
+        damage: walked.damage,
+    })
 }
 
 /// What [`recover`] did.
