@@ -3,25 +3,17 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::state;
+
 use std::io::Cursor;
 
 use exc_messages::channels;
-use exc_messages::{Header, Heartbeat, MachineState, Name};
+use exc_messages::{Header, Heartbeat, Name};
 use exc_record::{McapLog, read_log, recover};
 
 const CHUNK: u8 = 0x06;
-
-fn state(seq: u64) -> MachineState {
-    MachineState {
-        header: Header {
-            seq,
-            stamp_ns: 1_000_000 * seq,
-            source: Name::new("test"),
-        },
-        joint_angle_rad: [seq as f64 * 1e-3, 0.0, 0.0],
-        ..Default::default()
-    }
-}
 
 /// A finished log of 1000 states and 100 heartbeats in chunks of 100 states (+ 10
 /// heartbeats), the summary written if `finish`.

@@ -2,23 +2,15 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::state;
+
 use std::io::{Cursor, Seek, SeekFrom, Write};
 
 use exc_messages::channels;
-use exc_messages::{Header, Heartbeat, LidarPoint, MachineState, Name, PointCloudHeader, Sample};
+use exc_messages::{Heartbeat, LidarPoint, Name, PointCloudHeader, Sample};
 use exc_record::{LogError, McapLog, RECORDER_METADATA, decode_cloud, read_log, recover};
-
-fn state(seq: u64) -> MachineState {
-    MachineState {
-        header: Header {
-            seq,
-            stamp_ns: 1_000_000 * seq,
-            source: Name::new("test"),
-        },
-        joint_angle_rad: [seq as f64 * 1e-3, 0.0, 0.0],
-        ..Default::default()
-    }
-}
 
 /// Writes `n` states, flushing every `flush_every`, and returns the bytes without finishing
 /// (as a killed recorder leaves them) plus the byte length at each flush.
