@@ -149,6 +149,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         commands.publish(out.command, stamp_ns)?;
         Ok((stamp_ns, out.command))
     };
+    // The states of one wake-up, kept between wake-ups (no allocation at 1 kHz).
+    let mut backlog: Vec<MachineState> = Vec::with_capacity(64);
     process.run(|wake| {
         let result = (|| -> anyhow::Result<()> {
             if wake.is(&on_supervisor) {
@@ -188,7 +190,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_state) {
                 // In realtime a controller that wakes up with a backlog (it was frozen or
                 // not scheduled) answers only the newest state: the older ones are past.
-                let mut backlog = Vec::new();
+                backlog.clear();
                 if lockstep_run {
                     while let Some(state) = states.receive()? {
                         backlog.push(state);
@@ -202,7 +204,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         tracing::warn!(skipped, "woke up behind: answering only the newest state");
                     }
                 }
-                for state in backlog {
+                for state in backlog.drain(..) {
                     let stamp_ns = state.header.stamp_ns;
                     if lockstep_run {
                         // A step offered again gets the same answer, not a second step.

@@ -202,6 +202,8 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         }
     };
     let mut frames = Vec::new();
+    // The commands of one wake-up, kept between wake-ups (no allocation at 1 kHz).
+    let mut backlog: Vec<exc_messages::JointCommand> = Vec::with_capacity(64);
     let mut failure = None;
     let mut ended = false;
     process.run(|wake| {
@@ -267,7 +269,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
             if wake.is(&on_command) {
                 // In realtime a backlog (a driver that was not scheduled) is answered by
                 // its newest command alone; in lockstep every step is answered.
-                let mut backlog = Vec::new();
+                backlog.clear();
                 if lockstep_run {
                     while let Some(command) = commands.receive()? {
                         backlog.push(command);
@@ -275,7 +277,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
                 } else {
                     backlog.extend(commands.latest()?);
                 }
-                for command in backlog {
+                for command in backlog.drain(..) {
                     let now = clock.now_ns();
                     out.writer.set_command(&command, now);
                     last_command_ns = now;
