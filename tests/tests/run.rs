@@ -333,9 +333,21 @@ fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
         .next()
         .expect("frames to the machine");
     assert!(first.log_time_ns > 0, "a frame stamped 0");
+    // Every gap the independent reader finds is a loss the recorder counted (a recorder
+    // that falls behind on a loaded machine drops and says so); none is an artefact of
+    // the stamps.
+    let recorder = &read.metadata[exc_record::RECORDER_METADATA];
     if let Some(python) = exc_system_tests::python_read(&log) {
         for (topic, entry) in python["topics"].as_object().unwrap() {
-            assert_eq!(entry["gaps"], 0, "{topic}: {entry}");
+            let channel = topic.trim_start_matches('/');
+            let dropped: u64 = recorder
+                .get(&format!("dropped.{channel}"))
+                .map_or(0, |d| d.parse().unwrap());
+            let gaps = entry["gaps"].as_u64().unwrap();
+            assert!(
+                gaps <= dropped,
+                "{topic}: {gaps} gaps, {dropped} dropped: {entry}"
+            );
         }
     }
 }
