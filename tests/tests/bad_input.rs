@@ -104,6 +104,16 @@ fn every_corrupted_setting_is_refused_naming_its_file() {
         }
         c
     };
+    let campaign = || {
+        let mut c = Command::new(binary("exc"));
+        c.current_dir(dir.path())
+            .env(exc_messages::channels::PREFIX_ENV, unique_prefix("bad-cfg"))
+            .args(["experiments", "--campaign", "1", "--config"])
+            .arg(&config)
+            .arg("--model")
+            .arg(&model);
+        c
+    };
     let process = |name: &str| {
         let mut c = Command::new(binary(name));
         c.env(exc_messages::channels::PREFIX_ENV, unique_prefix("bad-cfg"))
@@ -123,6 +133,7 @@ fn every_corrupted_setting_is_refused_naming_its_file() {
         ("expert/pattern.toml", Box::new(|| sim(true)), true),
         ("lidar-features.toml", Box::new(|| sim(true)), true),
         ("planner/model.toml", Box::new(|| sim(true)), true),
+        ("campaign.toml", Box::new(campaign), true),
         (
             "supervisor.toml",
             Box::new(|| process("exc-supervisor")),
@@ -218,6 +229,16 @@ fn every_numeric_flag_at_its_extremes_is_refused_naming_it() {
             vec!["reset"],
             "--timeout",
             vec!["0", "-1", "NaN", "inf", "1e300"],
+        ),
+        (
+            vec!["experiments"],
+            "--campaign",
+            vec!["0", "-1", "NaN", "1e300", "100001", "18446744073709551616"],
+        ),
+        (
+            vec!["experiments", "--campaign", "2"],
+            "--first-seed",
+            vec!["-1", "NaN", "18446744073709551615"],
         ),
         (
             vec!["sim"],

@@ -75,6 +75,104 @@ fn one_scenario_one_seed_reports_every_metric_with_the_learned_planner() {
     );
 }
 
+/// A few campaign cases (the CI smoke run of `exc experiments --campaign`): every case
+/// carries its drawn parameters and every mode's metrics (DESIGN §14), the families their
+/// aggregates, the acceptance lines their figures; a case is the same world, with the
+/// same results, whichever campaign it is drawn in; the plots are written.
+#[test]
+fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plots");
+    let out_arg = out.to_str().unwrap();
+    let campaign = |n: &str, first: &str, plots: bool| -> serde_json::Value {
+        let mut args = vec![
+            "experiments",
+            "--campaign",
+            n,
+            "--first-seed",
+            first,
+            "--json",
+        ];
+        if plots {
+            args.extend(["--out", out_arg]);
+        }
+        serde_json::from_str(exc_system_tests::exc_ok(&args).trim()).unwrap()
+    };
+    let value = campaign("4", "41", true);
+    let cases = value["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 4);
+    for (i, case) in cases.iter().enumerate() {
+        assert_eq!(case["case"], i);
+        assert_eq!(case["seed"], 41 + i as u64);
+        let family = case["family"].as_str().unwrap();
+        assert!(
+            ["flat", "slope", "biased", "obstacle"].contains(&family),
+            "{case}"
+        );
+        assert_eq!(case["obstacle"].is_null(), family != "obstacle", "{case}");
+        for key in [
+            "cohesion_pa",
+            "internal_friction_deg",
+            "density_kg_per_m3",
+            "slope_deg",
+            "roughness_m",
+            "plan_depth_error_m",
+        ] {
+            assert!(case["params"][key].is_number(), "{key}: {case}");
+        }
+        for mode in ["nominal", "modulated", "modulated-adaptive"] {
+            let run = &case["runs"][mode];
+            assert!(run.get("error").is_none(), "{mode}: {run}");
+            for key in exc_system_tests::CYCLE_METRICS.iter().chain(&[
+                "overload_s",
+                "in_band",
+                "approach_s",
+                "longest_overload_s",
+            ]) {
+                assert!(run.get(*key).is_some(), "{key} missing: {run}");
+            }
+            // The dig's own time, the move to the plan's start apart.
+            let (cycle, approach) = (
+                run["cycle_s"].as_f64().unwrap(),
+                run["approach_s"].as_f64().unwrap(),
+            );
+            assert!(cycle > 3.0 && cycle < 14.0, "{run}");
+            assert!((0.0..5.0).contains(&approach), "{run}");
+        }
+    }
+    let families = value["families"].as_array().unwrap();
+    assert!(!families.is_empty());
+    for key in [
+        "in_band_rate",
+        "payload_t_mean",
+        "overload_s_total",
+        "lift_events",
+        "would_halts",
+        "cycle_s_mean",
+    ] {
+        assert!(families[0].get(key).is_some(), "{key}: {}", families[0]);
+    }
+    let lines = value["acceptance"].as_array().unwrap();
+    assert!(lines.len() >= 8, "{lines:?}");
+    for line in lines {
+        assert!(line["line"].is_string() && line["holds"].is_boolean());
+        assert!(!line["figures"].as_str().unwrap().is_empty());
+    }
+    for plot in ["campaign-payload.svg", "campaign-overload.svg"] {
+        let svg = std::fs::read_to_string(out.join(plot)).unwrap();
+        assert!(svg.starts_with("<svg"), "{plot}");
+    }
+    // Case 2 of the campaign from 41 is case 0 of the campaign from 43: same draw, same
+    // world, same cycle.
+    let again = campaign("1", "43", false);
+    let (a, b) = (&cases[2], &again["cases"][0]);
+    assert_eq!(a["params"], b["params"]);
+    for mode in ["nominal", "modulated"] {
+        assert_eq!(a["runs"][mode]["payload_t"], b["runs"][mode]["payload_t"]);
+        assert_eq!(a["runs"][mode]["overload_s"], b["runs"][mode]["overload_s"]);
+    }
+}
+
 #[test]
 fn bad_flags_are_refused_naming_them() {
     for (args, needle) in [
@@ -85,6 +183,12 @@ fn bad_flags_are_refused_naming_them() {
             vec!["experiments", "--model", "no/such/model.toml"],
             "model.toml",
         ),
+        (vec!["experiments", "--campaign", "0"], "--campaign"),
+        (
+            vec!["experiments", "--campaign", "3", "--seeds", "2"],
+            "--seeds",
+        ),
+        (vec!["experiments", "--out", "/tmp/x"], "--campaign"),
     ] {
         exc_refused(&args, needle);
     }

@@ -16,6 +16,8 @@
 //!
 //! What it is not: no bus, no clocks, no processes (that is `exc run`).
 
+pub mod campaign;
+
 use std::path::{Path, PathBuf};
 
 use exc_can::{StateDecoder, StateDecoderConfig};
@@ -23,7 +25,8 @@ use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, plan};
 use exc_dmp::DmpConfig;
 use exc_learn::planner::{FeatureBias, LearnedPlanner};
 use exc_messages::{
-    CanFrameBatch, Header, MachineState, Name, NominalPlan, SupervisorStatus, TerrainFeatures,
+    CanFrameBatch, CyclePhase, Header, MachineState, Name, NominalPlan, SupervisorStatus,
+    TerrainFeatures,
 };
 use exc_modulator::ForcePattern;
 use exc_plant::open_loop::{
@@ -227,6 +230,9 @@ pub struct CycleResult {
     /// RMS of the estimated force minus the scaled expert pattern over the digging phase
     /// (the valid estimates whose pattern force is above zero).
     pub force_rmse_n: Option<f64>,
+    /// RMS of the pattern's own spread (its sd, scaled as the pattern) over the same
+    /// samples: what `force_rmse_n` is judged against.
+    pub pattern_sd_rms_n: Option<f64>,
     /// RMS of the estimated minus the true external tip force (vector) over the cycle.
     pub observer_rmse_n: f64,
     /// Largest true external load on the bucket (contact plus carried soil).
@@ -241,6 +247,9 @@ pub struct CycleResult {
     pub contact_starts: u64,
     /// Times the estimate crossed the force limit.
     pub would_halt_count: u32,
+    /// The most soil the bucket holds in this cycle's soil over its rated load (the fill
+    /// ratio no cut can exceed).
+    pub capacity_fill_ratio: f64,
     /// The pattern's medium scale the cut ended with (the preset's, or the online
     /// estimate in `modulated-adaptive`).
     pub pattern_scale: f64,
@@ -315,6 +324,7 @@ pub fn run_cycle(
         _ => ((positioning_s + setup.dmp.tau_s + OVERTIME_S) / STEP_S).round() as usize,
     };
     let mut result_force_sq = (0.0, 0usize);
+    let mut pattern_sd_sq = 0.0;
     let mut observer_sq = (0.0, 0usize);
     let (mut peak_external, mut peak_estimate) = (0.0f64, 0.0f64);
     let mut commands = CanFrameBatch::default();
@@ -323,6 +333,12 @@ pub fn run_cycle(
         let stamp_ns = sim.stamp_ns();
         let state = decoder.decode(&output.frames, stamp_ns, k as u64);
         let control = controller.step(&state);
+        if matches!(
+            control.phase,
+            CyclePhase::Approach | CyclePhase::Digging | CyclePhase::Finishing
+        ) {
+            meter.dig_starts(&sim);
+        }
         let verdict = supervisor.check(&control.estimate);
 
         let truth = &output.truth;
@@ -340,6 +356,7 @@ pub fn run_cycle(
             let err = control.estimate.force_norm_n - control.estimate.pattern_force_n;
             result_force_sq.0 += err * err;
             result_force_sq.1 += 1;
+            pattern_sd_sq += control.estimate.pattern_sd_n.powi(2);
         }
 
         commands.frames.clear();
@@ -398,6 +415,7 @@ pub fn run_cycle(
         halted: supervisor.halt_reason().is_some(),
         halt_reason: supervisor.halt_reason().map(reason_name),
         force_rmse_n: rms(result_force_sq),
+        pattern_sd_rms_n: rms((pattern_sd_sq, result_force_sq.1)),
         observer_rmse_n: rms(observer_sq).unwrap_or(0.0),
         peak_external_force_n: peak_external,
         peak_estimate_n: peak_estimate,
@@ -405,6 +423,10 @@ pub fn run_cycle(
         joint_limited_steps: stats.joint_limited,
         contact_starts: stats.contact_starts,
         would_halt_count: supervisor.status().would_halt_count,
+        capacity_fill_ratio: exc_plant::world::bucket_capacity_kg(
+            &setup.sim.machine,
+            &setup.sim.soil,
+        ) / rated_load_kg,
         pattern_scale,
         features,
     })

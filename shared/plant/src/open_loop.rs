@@ -28,8 +28,12 @@ pub struct CycleReport {
     pub payload_t: f64,
     /// Payload over the bucket's rated (100 %) load.
     pub fill_ratio: f64,
-    /// Time from the start to the weighing point.
+    /// The dig's own time: from the plan's start (the end of the move to it) to the
+    /// weighing point, as the thesis's 6.5 s cycle is counted.
     pub cycle_s: f64,
+    /// The move from where the arm was to the plan's start, before `cycle_s` (0 when the
+    /// cycle starts at the plan's start, as a replayed taught path does).
+    pub approach_s: f64,
     /// Largest true contact force on the bucket.
     pub peak_force_n: f64,
     /// Lift + drag + relief-stall episodes.
@@ -48,6 +52,12 @@ pub struct CycleReport {
     pub drag_s: f64,
     /// Time a cylinder was stalled at relief, s.
     pub stall_s: f64,
+    /// The longest single overload episode (any kind), s: how long the machine stayed
+    /// past a limit before the force came back under it.
+    pub longest_overload_s: f64,
+    /// The largest base-lift utilisation (tipping moment over holding moment; 1 = the
+    /// base lifts), over the cycle.
+    pub peak_lift_ratio: f64,
     /// Deepest point of the tip below the original surface.
     pub max_depth_m: f64,
     /// |soil taken from the terrain − payload − spill| relative to the soil moved.
@@ -171,6 +181,7 @@ pub struct CycleMeter {
     report: CycleReport,
     engaged: bool,
     weighed: Option<(f64, f64)>,
+    dig_start_s: Option<f64>,
 }
 
 impl CycleMeter {
@@ -186,6 +197,16 @@ impl CycleMeter {
             report: CycleReport::default(),
             engaged: false,
             weighed: None,
+            dig_start_s: None,
+        }
+    }
+
+    /// The plan starts now (the move to its start is over): `cycle_s` counts from here,
+    /// what came before is `approach_s`. The first call counts; without one the cycle
+    /// counts from the meter's start.
+    pub fn dig_starts(&mut self, sim: &Simulator) {
+        if self.dig_start_s.is_none() {
+            self.dig_start_s = Some(sim.plant().truth().time_s);
         }
     }
 
@@ -196,6 +217,7 @@ impl CycleMeter {
         report.peak_force_n = report.peak_force_n.max(truth.contact_force_n.norm());
         let depth = self.original.height_at_m(truth.tip.x) - truth.tip.y;
         report.max_depth_m = report.max_depth_m.max(depth);
+        report.peak_lift_ratio = report.peak_lift_ratio.max(truth.lift_ratio);
         self.engaged |= truth.cut_depth_m > 0.0;
         let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
         if self.engaged && self.weighed.is_none() && height >= WEIGH_HEIGHT_M {
@@ -214,7 +236,9 @@ impl CycleMeter {
             .unwrap_or((plant.ledger().in_bucket_kg, plant.truth().time_s));
         report.payload_t = payload_kg / 1000.0;
         report.fill_ratio = payload_kg / rated_load_kg;
-        report.cycle_s = cycle_s;
+        let approach_s = self.dig_start_s.unwrap_or(0.0).min(cycle_s);
+        report.approach_s = approach_s;
+        report.cycle_s = cycle_s - approach_s;
         let o = &plant.overloads;
         report.lift_events = o.lift.episodes;
         report.drag_events = o.drag.episodes;
@@ -224,6 +248,7 @@ impl CycleMeter {
         report.lift_s = o.lift.seconds;
         report.drag_s = o.drag.seconds;
         report.stall_s = o.stall.seconds;
+        report.longest_overload_s = o.any.longest_s;
         let ledger = plant.ledger();
         let moved_kg = (self.volume_before_m3 - plant.terrain().volume_m3(self.datum_m))
             * sim.soil_density_kg_per_m3();

@@ -81,6 +81,10 @@ pub struct OverloadEpisodes {
     pub episodes: u32,
     /// Time spent on, s.
     pub seconds: f64,
+    /// The longest single episode so far, s (the one under way counts as it runs).
+    pub longest_s: f64,
+    /// How long the episode under way has lasted, s.
+    current_s: f64,
 }
 
 impl OverloadEpisodes {
@@ -90,11 +94,14 @@ impl OverloadEpisodes {
         if !self.on && engage {
             self.on = true;
             self.episodes += 1;
+            self.current_s = 0.0;
         } else if self.on && !hold {
             self.on = false;
         }
         if self.on {
             self.seconds += dt_s;
+            self.current_s += dt_s;
+            self.longest_s = self.longest_s.max(self.current_s);
         }
         self.on
     }
@@ -265,11 +272,7 @@ impl Plant {
         let tip = arm.model.kinematics.forward(&theta);
         // The bucket holds its struck volume of loose soil plus the heap the medium stands
         // in over the mouth (DESIGN §8): more for a sticky clay than for dry sand.
-        let bucket = &params.bucket;
-        let spill_limit_kg = (bucket.struck_capacity_m3()
-            + bucket
-                .heap_volume_m3(soil.heap_angle_rad(bucket.width_m.min(bucket.mouth_length_m))))
-            * soil.loose_density_kg_per_m3();
+        let spill_limit_kg = bucket_capacity_kg(params, soil);
         let empty = arm.model.dynamics;
         Ok(Self {
             arm,
@@ -764,6 +767,16 @@ impl Plant {
         };
         Ok(&self.truth)
     }
+}
+
+/// The most soil the bucket holds in `soil`, kg: its struck volume of loose soil plus
+/// the heap the medium stands in over the mouth (DESIGN §8); more spills. A medium whose
+/// capacity is below the efficient band (120 % of rated load) cannot reach it.
+pub fn bucket_capacity_kg(params: &MachineParams, soil: &SoilPreset) -> f64 {
+    let bucket = &params.bucket;
+    (bucket.struck_capacity_m3()
+        + bucket.heap_volume_m3(soil.heap_angle_rad(bucket.width_m.min(bucket.mouth_length_m))))
+        * soil.loose_density_kg_per_m3()
 }
 
 #[cfg(test)]

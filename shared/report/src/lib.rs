@@ -716,6 +716,87 @@ fn payload_plot(cycles: &[CycleRow]) -> Result<Option<Plot>, ReportError> {
     Ok(Some(Plot { file: FILE, svg }))
 }
 
+/// A grouped bar chart (the campaign's plots: one group per family, one bar per mode):
+/// `series` holds each bar colour's name and one value per group (NaN: no bar).
+pub fn grouped_bars(
+    file: &'static str,
+    title: &str,
+    y_desc: &str,
+    groups: &[String],
+    series: &[(&str, Vec<f64>)],
+) -> Result<Plot, ReportError> {
+    let err = plot_error(file);
+    const COLOURS: [RGBColor; 4] = [
+        RGBColor(120, 120, 120),
+        RGBColor(40, 100, 180),
+        RGBColor(200, 110, 30),
+        RGBColor(60, 150, 60),
+    ];
+    let top = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-9)
+        * 1.2;
+    let width = 1.0 / (series.len() as f64 + 1.0);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..groups.len() as f64, 0.0..top)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_desc(y_desc)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (s, (name, values)) in series.iter().enumerate() {
+            let colour = COLOURS[s % COLOURS.len()];
+            let x0 = |g: usize| g as f64 + width * (0.5 + s as f64);
+            chart
+                .draw_series(
+                    values
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, v)| v.is_finite())
+                        .map(|(g, &v)| {
+                            Rectangle::new([(x0(g), 0.0), (x0(g) + width, v)], colour.filled())
+                        }),
+                )
+                .map_err(|e| err(e.to_string()))?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
+                });
+        }
+        chart
+            .draw_series(groups.iter().enumerate().map(|(g, name)| {
+                Text::new(
+                    name.clone(),
+                    (g as f64 + 0.5 * width, top * 0.97),
+                    ("sans-serif", 14),
+                )
+            }))
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    Ok(Plot { file, svg })
+}
+
 fn kn_or_dash(n: Option<f64>) -> String {
     n.map_or("–".to_owned(), |n| format!("{:.0}", n / 1e3))
 }

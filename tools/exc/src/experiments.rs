@@ -46,6 +46,14 @@ pub struct Args {
     /// The configuration directory.
     #[arg(long, default_value = "config")]
     config: PathBuf,
+    /// Instead of the six scenarios: N cases drawn from `config/campaign.toml`, each in
+    /// every mode from its own seed, tabled by family (`--first-seed` is the first case's
+    /// seed).
+    #[arg(long, value_name = "N", conflicts_with_all = ["seeds", "scenarios", "roughness_m"])]
+    campaign: Option<u64>,
+    /// With `--campaign`: write the campaign's plots (SVG) into this directory.
+    #[arg(long, value_name = "DIR", requires = "campaign")]
+    out: Option<PathBuf>,
 }
 
 /// The thesis's payloads (t), nominal → modulated, Tables 4.1–4.4 as DESIGN §9 quotes
@@ -126,6 +134,18 @@ fn input(error: impl std::fmt::Display) -> anyhow::Error {
 }
 
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(cases) = args.campaign {
+        return crate::campaign::main(&crate::campaign::CampaignArgs {
+            cases,
+            first_seed: args.first_seed,
+            planner: args.planner,
+            model: &args.model,
+            config: &args.config,
+            sets: &args.sets,
+            out: args.out.as_deref(),
+            json: args.json,
+        });
+    }
     if args.seeds == 0 || args.seeds > 1000 {
         return Err(input(format!(
             "--seeds {}: must be in 1..=1000",

@@ -5,6 +5,7 @@
 //! (a critical process died, a write failed), 2 bad input (flags, files, config).
 
 mod bench;
+mod campaign;
 mod dataset;
 mod demos;
 mod experiments;

@@ -285,47 +285,12 @@ fn print_report(
     wall_ms: f64,
 ) {
     let r = &result.report;
-    let value = json!({
-        "scenario": scenario.name,
-        "mode": mode.name(),
-        "seed": scenario.seed,
-        "payload_t": r.payload_t,
-        "fill_ratio": r.fill_ratio,
-        "cycle_s": r.cycle_s,
-        "peak_force_n": r.peak_force_n,
-        "overload_events": r.overload_events,
-        "lift_events": r.lift_events,
-        "drag_events": r.drag_events,
-        "stall_events": r.stall_events,
-        "overload_s": r.overload_s,
-        "lift_s": r.lift_s,
-        "drag_s": r.drag_s,
-        "stall_s": r.stall_s,
-        "in_band": (1.2..=1.5).contains(&r.fill_ratio),
-        "halted": result.halted,
-        "halt_reason": result.halt_reason,
-        "force_rmse_n": result.force_rmse_n,
-        "observer_rmse_n": result.observer_rmse_n,
-        "max_depth_m": r.max_depth_m,
-        "mass_balance_error": r.mass_balance_error,
-        "peak_estimate_n": result.peak_estimate_n,
-        "peak_external_force_n": result.peak_external_force_n,
-        "hold_steps": result.hold_steps,
-        "joint_limited_steps": result.joint_limited_steps,
-        "wall_ms": wall_ms,
-        "pattern_scale": result.pattern_scale,
-        "planner": if result.features.is_some() { "learned" } else { "taught" },
-        "features": result.features.map(|f| json!({
-            "slope_rad": f.slope_rad,
-            "max_depth_m": f.max_depth_m,
-            "fit_rms_m": f.fit_rms_m,
-        })),
-    });
+    let value = cycle_json(&scenario.name, mode.name(), scenario.seed, result, wall_ms);
     if args.json {
         println!("{value}");
     } else {
         println!(
-            "{} {}: payload {:.2} t ({:.0} % of rated), cycle {:.2} s, peak force {:.0} kN, \
+            "{} {}: payload {:.2} t ({:.0} % of rated), cycle {:.2} s (after a {:.2} s approach), peak force {:.0} kN, \
              max depth {:.2} m, overloads {} in {:.2} s (lift {}/{:.2} s, drag {}/{:.2} s, \
              stall {}/{:.2} s), {}, \
              force vs pattern {} kN rms, observer {:.1} kN rms, {:.0} ms",
@@ -334,6 +299,7 @@ fn print_report(
             r.payload_t,
             r.fill_ratio * 100.0,
             r.cycle_s,
+            r.approach_s,
             r.peak_force_n / 1e3,
             r.max_depth_m,
             r.overload_events,
@@ -355,4 +321,56 @@ fn print_report(
             wall_ms
         );
     }
+}
+
+/// A cycle's results as `exc sim --json` prints them (DESIGN §14); `exc experiments
+/// --campaign` holds one per run.
+pub fn cycle_json(
+    scenario: &str,
+    mode: &str,
+    seed: u64,
+    result: &CycleResult,
+    wall_ms: f64,
+) -> serde_json::Value {
+    let r = &result.report;
+    json!({
+        "scenario": scenario,
+        "mode": mode,
+        "seed": seed,
+        "payload_t": r.payload_t,
+        "fill_ratio": r.fill_ratio,
+        "cycle_s": r.cycle_s,
+        "approach_s": r.approach_s,
+        "longest_overload_s": r.longest_overload_s,
+        "peak_lift_ratio": r.peak_lift_ratio,
+        "peak_force_n": r.peak_force_n,
+        "overload_events": r.overload_events,
+        "lift_events": r.lift_events,
+        "drag_events": r.drag_events,
+        "stall_events": r.stall_events,
+        "overload_s": r.overload_s,
+        "lift_s": r.lift_s,
+        "drag_s": r.drag_s,
+        "stall_s": r.stall_s,
+        "in_band": (1.2..=1.5).contains(&r.fill_ratio),
+        "halted": result.halted,
+        "halt_reason": result.halt_reason,
+        "force_rmse_n": result.force_rmse_n,
+        "pattern_sd_rms_n": result.pattern_sd_rms_n,
+        "observer_rmse_n": result.observer_rmse_n,
+        "max_depth_m": r.max_depth_m,
+        "mass_balance_error": r.mass_balance_error,
+        "peak_estimate_n": result.peak_estimate_n,
+        "peak_external_force_n": result.peak_external_force_n,
+        "hold_steps": result.hold_steps,
+        "joint_limited_steps": result.joint_limited_steps,
+        "wall_ms": wall_ms,
+        "pattern_scale": result.pattern_scale,
+        "planner": if result.features.is_some() { "learned" } else { "taught" },
+        "features": result.features.map(|f| json!({
+            "slope_rad": f.slope_rad,
+            "max_depth_m": f.max_depth_m,
+            "fit_rms_m": f.fit_rms_m,
+        })),
+    })
 }
