@@ -17,6 +17,7 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     let (demos, data) = (dir.path().join("demos"), dir.path().join("dataset"));
     let model = dir.path().join("model.safetensors");
     let pattern = dir.path().join("pattern.toml");
+    let patterns = dir.path().join("patterns.toml");
     let out = exc_ok(&[
         "demos",
         "--out",
@@ -42,6 +43,8 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
         s(&data),
         "--pattern-out",
         s(&pattern),
+        "--pattern-set-out",
+        s(&patterns),
         "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
@@ -55,6 +58,10 @@ fn demos_then_dataset_then_train_make_a_pattern_and_a_reproducible_model() {
     // The pattern is usable by the controller: the modulator's loader takes it.
     let text = std::fs::read_to_string(&pattern).unwrap();
     assert!(text.contains("mean of 15 expert cycles"), "{text}");
+    // And the patterns by terrain: one per demonstrated terrain, the controller's loader
+    // takes them.
+    let set = exc_modulator::PatternSet::load(&patterns).unwrap();
+    assert!(set.terrains().count() >= 1, "{set:?}");
 
     let train = [
         "train",

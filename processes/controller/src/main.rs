@@ -26,7 +26,7 @@ use exc_bus::{
 use exc_control::{ControlConfig, ControlMode, Controller};
 use exc_dmp::DmpConfig;
 use exc_messages::{ControllerStatus, CyclePhase, JointCommand, MachineState, channels};
-use exc_modulator::ForcePattern;
+use exc_modulator::{ForcePattern, Patterns};
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum Mode {
@@ -71,14 +71,16 @@ fn build(args: &Args) -> anyhow::Result<Controller> {
     let dir = &args.config;
     let control = ControlConfig::load(&dir.join("control.toml"))?;
     let dmp = DmpConfig::load(&dir.join("dmp.toml"))?;
-    let pattern_file = if args.taught_pattern {
-        &control.modulation.taught_pattern
+    // The taught paths follow the taught cycle's pattern; learned plans the experts'
+    // pattern of their terrain (or the single one, as control.toml says).
+    let pattern = if args.taught_pattern {
+        Patterns::Single(ForcePattern::load(
+            &dir.join(&control.modulation.taught_pattern),
+        )?)
     } else {
-        &control.modulation.pattern
+        control.learned_patterns(dir)?
     };
-    let pattern = ForcePattern::load(&dir.join(pattern_file))?;
     let params = exc_model::MachineParams::load(dir.join("excavator.toml"))?;
-    let model = exc_model::ExcavatorModel::new(&params)?;
     let scale = control.pattern_scale(&args.soil)?;
     let mode = match args.mode {
         Mode::Nominal => ControlMode::Nominal,
@@ -86,7 +88,7 @@ fn build(args: &Args) -> anyhow::Result<Controller> {
         Mode::ModulatedAdaptive => ControlMode::ModulatedAdaptive,
     };
     Ok(Controller::new(
-        &model, &control, dmp, pattern, scale, mode,
+        &params, &control, dmp, pattern, scale, mode,
     )?)
 }
 

@@ -112,7 +112,7 @@ fn benches(c: &mut Criterion) {
     });
 
     let mut controller =
-        Controller::new(&model, &control, dmp, pattern, 1.0, ControlMode::Modulated)
+        Controller::new(&params, &control, dmp, pattern, 1.0, ControlMode::Modulated)
             .expect("controller");
     controller.set_plan(&nominal).expect("plan");
     let mut k = 0u64;

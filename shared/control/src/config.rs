@@ -23,6 +23,43 @@ pub struct ControlConfig {
     pub tracking: Tracking,
     /// Between cycles: to the truck, pour, back to the next start.
     pub transfer: crate::TransferConfig,
+    /// The strike reflex (modulated modes).
+    pub reflex: ReflexConfig,
+}
+
+/// The strike reflex (`crate::reflex`): when the machine's predicted utilisation of its
+/// limits reaches `trigger` (or the force is far above the pattern's spread and rising),
+/// the tip reference retracts along the surface normal at `retract_speed_m_s` until the
+/// utilisation is below `release`; the retraction is kept for the rest of the cut.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflexConfig {
+    /// Off: the modulated modes run without it (for comparison).
+    pub enabled: bool,
+    /// Predicted utilisation (1 = at a limit) that fires it, (0, 2].
+    pub trigger: f64,
+    /// Utilisation below which a retraction under way stops, [0, trigger].
+    pub release: f64,
+    /// How far ahead the utilisation is predicted from its rate, s, [0, 1].
+    pub lead_s: f64,
+    /// Low-pass of that rate, Hz, (0, 500].
+    pub rate_filter_hz: f64,
+    /// The force above pattern + this × sd (and rising) fires it too, (0, 100].
+    pub pattern_sd_factor: f64,
+    /// The pattern's sd is taken as at least this, N, [0, 1e6] (where the experts' spread
+    /// is near zero — at contact — a few kN over the pattern is no strike).
+    pub pattern_sd_floor_n: f64,
+    /// Whether relief stall (the pressures) counts, besides base lift and drag.
+    pub watch_stall: bool,
+    /// Speed of the retraction, m/s, (0, 5].
+    pub retract_speed_m_s: f64,
+    /// The most it retracts in one cut, m, (0, 2].
+    pub max_retract_m: f64,
+    /// Speed at which a retraction is given back while the utilisation is below
+    /// `release`, m/s, [0, 5] (0: kept for the rest of the cut).
+    pub restore_speed_m_s: f64,
+    /// Track–ground friction coefficient the drag utilisation is estimated with, (0, 2].
+    pub track_friction: f64,
 }
 
 /// How the plan's clock follows the machine.
@@ -45,14 +82,34 @@ pub struct ModulationConfig {
     /// The pattern of the scenarios' taught paths (`exc sim`): a path's pattern must come
     /// from paths like it.
     pub taught_pattern: PathBuf,
+    /// The experts' patterns by terrain (`exc dataset`), relative to the configuration
+    /// directory.
+    pub pattern_set: PathBuf,
+    /// What the learned plans follow: `terrain` (the pattern of the plan's terrain, from
+    /// `pattern_set`) or `single` (the thesis's one pattern, `pattern`).
+    pub pattern_source: PatternSource,
     /// f_margin of eq. 3.1 (N): the force error at which the feedback saturates.
     pub f_margin_n: f64,
+    /// Weight of the deepening side of the feedback (force below the pattern), (0, 1].
+    pub deepen_gain: f64,
+    /// A force error within this many pattern sd bends nothing, [0, 10].
+    pub deadband_sd: f64,
     /// Estimated tip force (N) that marks ground contact: the pattern's time starts there.
     pub contact_force_n: f64,
     /// The pattern's scale per soil preset (the thesis's hand-set medium factor).
     pub pattern_scale: BTreeMap<String, f64>,
     /// The online estimate of that scale (`modulated-adaptive`).
     pub adaptive: AdaptiveScale,
+}
+
+/// Where a learned plan's pattern comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PatternSource {
+    /// The pattern of the plan's terrain (`pattern_set`).
+    Terrain,
+    /// One pattern for every plan (`pattern`), as the thesis has it.
+    Single,
 }
 
 /// The medium's force scale estimated online (`modulated-adaptive`): over the first
@@ -103,6 +160,28 @@ impl ControlConfig {
             reason: e.to_string(),
         })?;
         Self::from_toml_str(&text, &origin)
+    }
+
+    /// The patterns the learned plans follow, read from `config_dir`: the set by terrain
+    /// or the single pattern, as `modulation.pattern_source` says.
+    pub fn learned_patterns(
+        &self,
+        config_dir: &Path,
+    ) -> Result<exc_modulator::Patterns, ControlError> {
+        let error = |e: exc_modulator::ModulatorError| ControlError::Config {
+            origin: "control.toml".into(),
+            reason: format!("modulation.pattern_source: {e}"),
+        };
+        Ok(match self.modulation.pattern_source {
+            PatternSource::Terrain => exc_modulator::Patterns::ByTerrain(
+                exc_modulator::PatternSet::load(&config_dir.join(&self.modulation.pattern_set))
+                    .map_err(error)?,
+            ),
+            PatternSource::Single => exc_modulator::Patterns::Single(
+                exc_modulator::ForcePattern::load(&config_dir.join(&self.modulation.pattern))
+                    .map_err(error)?,
+            ),
+        })
     }
 
     /// The medium factor for a soil preset; an unknown preset is an error naming it.
@@ -194,6 +273,26 @@ impl ControlConfig {
         positive("state.max_pressure_pa", s.max_pressure_pa)?;
         at_most("state.max_pressure_pa", s.max_pressure_pa, 1e8, "Pa")?;
         self.transfer.validate()?;
+        let r = &self.reflex;
+        let within = |key: &str, v: f64, lo: f64, hi: f64, lo_open: bool| {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                let open = if lo_open { "(" } else { "[" };
+                Err(format!("`reflex.{key}` = {v} must be in {open}{lo}, {hi}]"))
+            }
+        };
+        within("trigger", r.trigger, 0.0, 2.0, true)?;
+        within("release", r.release, 0.0, r.trigger, false)?;
+        within("lead_s", r.lead_s, 0.0, 1.0, false)?;
+        within("rate_filter_hz", r.rate_filter_hz, 0.0, 500.0, true)?;
+        within("pattern_sd_factor", r.pattern_sd_factor, 0.0, 100.0, true)?;
+        within("pattern_sd_floor_n", r.pattern_sd_floor_n, 0.0, 1e6, false)?;
+        within("retract_speed_m_s", r.retract_speed_m_s, 0.0, 5.0, true)?;
+        within("max_retract_m", r.max_retract_m, 0.0, 2.0, true)?;
+        within("restore_speed_m_s", r.restore_speed_m_s, 0.0, 5.0, false)?;
+        within("track_friction", r.track_friction, 0.0, 2.0, true)?;
         Ok(())
     }
 }
@@ -244,6 +343,9 @@ mod tests {
                 "max_pressure_pa = 0.0 #",
                 "max_pressure_pa",
             ),
+            ("trigger = ", "trigger = 0.0 #", "reflex.trigger"),
+            ("release = ", "release = 1.9 #", "reflex.release"),
+            ("lead_s = ", "lead_s = -1 #", "reflex.lead_s"),
         ] {
             assert!(SHIPPED.contains(from), "{from}");
             let text = SHIPPED.replacen(from, to, 1);

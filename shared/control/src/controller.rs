@@ -5,14 +5,15 @@ use exc_messages::{
     CyclePhase, ForceEstimate, Header, JointCommand, MachineState, Name, NominalPlan,
     SupervisorState, TipPose, TipWrench,
 };
-use exc_model::{ExcavatorModel, JointLimits, Kinematics};
-use exc_modulator::{ForcePattern, Modulator, ModulatorOutput};
+use exc_model::{ArmDynamics, ExcavatorModel, JointLimits, Kinematics, MachineParams};
+use exc_modulator::{Modulator, ModulatorOutput, Patterns};
 use exc_observer::{MomentumObserver, ObserverInput};
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 
 use crate::ControlError;
 use crate::config::{ControlConfig, StateChecks};
 use crate::plan::tip_dmp_of;
+use crate::reflex::{MachineLimits, ReflexInput, ReflexOutput, StrikeReflex};
 use crate::transfer::{JointMove, MAX_SETTLE_S, Stage, TransferConfig};
 
 /// Whether the modulator's coupling bends the plan.
@@ -40,6 +41,8 @@ pub struct ControlOutput {
     pub phase: CyclePhase,
     /// Time in the normalised pattern (s), while digging.
     pub pattern_time_s: Option<f64>,
+    /// The strike reflex this step (zero outside a plan and in nominal mode).
+    pub reflex: ReflexOutput,
 }
 
 /// Counters over the controller's life.
@@ -53,6 +56,10 @@ pub struct ControlStats {
     pub joint_limited: u64,
     /// Plans started early because the approach touched the ground.
     pub contact_starts: u64,
+    /// Strikes the reflex retracted from (each onset).
+    pub strikes: u64,
+    /// Steps the reflex spent retracting.
+    pub reflex_steps: u64,
 }
 
 struct ActivePlan {
@@ -72,6 +79,12 @@ struct ActivePlan {
     positioned: bool,
     /// The plan's clock has reached its end: the transfer has begun.
     finished: bool,
+    /// The strike reflex's retraction so far (m along its path), as a tip offset (x, z),
+    /// its direction, and whether it was retracting last step.
+    reflex_offset_m: f64,
+    reflex_vec: Vector2<f64>,
+    reflex_dir: Vector2<f64>,
+    reflex_retracting: bool,
 }
 
 /// State checks → momentum observer → force-pattern modulator → DMP step → inverse
@@ -108,6 +121,12 @@ pub struct Controller {
     carry_rad: Vector3<f64>,
     dump_rad: Vector3<f64>,
     stage: Option<Stage>,
+    /// The empty arm's dynamics (link masses where they are, for the base's moments).
+    dynamics: ArmDynamics,
+    machine_limits: MachineLimits,
+    reflex: StrikeReflex,
+    /// Where each plan's pattern comes from.
+    patterns: Patterns,
 }
 
 /// The approach to a plan's start ends at ground contact only this close above the start
@@ -121,15 +140,20 @@ fn hold_name(reason: &str) -> Name {
 }
 
 impl Controller {
-    /// A controller of `model` following `pattern` × `pattern_scale` (the medium factor).
+    /// A controller of the machine `params` describe, following `patterns` (one pattern,
+    /// or each plan's terrain's) × `pattern_scale` (the medium factor).
     pub fn new(
-        model: &ExcavatorModel,
+        params: &MachineParams,
         config: &ControlConfig,
         dmp: DmpConfig,
-        pattern: ForcePattern,
+        patterns: impl Into<Patterns>,
         pattern_scale: f64,
         mode: ControlMode,
     ) -> Result<Self, ControlError> {
+        let model = &ExcavatorModel::new(params).map_err(|e| ControlError::Config {
+            origin: "excavator.toml".into(),
+            reason: e.to_string(),
+        })?;
         let observer =
             MomentumObserver::new(model, &config.observer).map_err(|e| ControlError::Config {
                 origin: "control.toml".into(),
@@ -140,11 +164,17 @@ impl Controller {
             ControlMode::ModulatedAdaptive => 1.0,
             _ => pattern_scale,
         };
-        let modulator = Modulator::new(pattern, pattern_scale, config.modulation.f_margin_n)
-            .map_err(|e| ControlError::Config {
-                origin: "control.toml".into(),
-                reason: e.to_string(),
-            })?;
+        let patterns = patterns.into();
+        let modulator = Modulator::new(
+            patterns.for_slope(0.0),
+            pattern_scale,
+            config.modulation.f_margin_n,
+        )
+        .and_then(|m| m.with_shaping(config.modulation.deepen_gain, config.modulation.deadband_sd))
+        .map_err(|e| ControlError::Config {
+            origin: "control.toml".into(),
+            reason: e.to_string(),
+        })?;
         dmp.validate().map_err(|e| ControlError::Config {
             origin: "dmp.toml".into(),
             reason: e.to_string(),
@@ -190,6 +220,14 @@ impl Controller {
             carry_rad,
             dump_rad,
             stage: None,
+            dynamics: model.dynamics,
+            machine_limits: MachineLimits::new(
+                params,
+                model.cylinders,
+                config.reflex.track_friction,
+            ),
+            reflex: StrikeReflex::new(config.reflex),
+            patterns,
         })
     }
 
@@ -209,6 +247,10 @@ impl Controller {
                         .set_scale(1.0)
                         .map_err(|e| ControlError::Plan(e.to_string()))?;
                 }
+                self.reflex.reset();
+                // The pattern of the terrain the plan is made for.
+                self.modulator
+                    .set_pattern(self.patterns.for_slope(plan.terrain_slope_rad));
                 self.plan = Some(ActivePlan {
                     cycle: plan.cycle,
                     states: dmp.start_state(),
@@ -222,6 +264,10 @@ impl Controller {
                     terrain_slope_rad: plan.terrain_slope_rad,
                     positioned: false,
                     finished: false,
+                    reflex_offset_m: 0.0,
+                    reflex_vec: Vector2::zeros(),
+                    reflex_dir: Vector2::new(0.0, 1.0),
+                    reflex_retracting: false,
                 });
                 Ok(())
             }
@@ -421,22 +467,78 @@ impl Controller {
         let measured = self
             .kinematics
             .forward(&Vector3::from(state.joint_angle_rad));
-        let lag_m = (measured.x_m - plan.states[0].y).hypot(measured.z_m - plan.states[1].y);
+        // The strike reflex, ahead of the coupling: past the machine's limits the reference
+        // retracts along the surface normal at once, whatever the DMP does.
+        let reflex = match self.mode {
+            ControlMode::Nominal => ReflexOutput::default(),
+            ControlMode::Modulated | ControlMode::ModulatedAdaptive => {
+                let utilisation = self.machine_limits.utilisation(
+                    &self.dynamics,
+                    &Vector3::from(state.joint_angle_rad),
+                    Vector2::new(measured.x_m, measured.z_m),
+                    Vector2::new(w[0], w[1]),
+                    &state.head_pressure_pa,
+                    &state.rod_pressure_pa,
+                );
+                self.reflex.step(
+                    &ReflexInput {
+                        utilisation,
+                        force_n: observed.force_norm_n,
+                        pattern_n: modulation.pattern_n,
+                        pattern_sd_n: modulation.pattern_sd_n,
+                    },
+                    self.step_s,
+                )
+            }
+        };
+        self.stats.strikes = self.reflex.strikes();
+        self.stats.reflex_steps = self.reflex.active_steps();
+        // The retraction's direction is chosen at its onset: away from what was struck
+        // (along the estimated force on the bucket) and off the working surface (along
+        // its normal), halfway between — straight up would pull a bucket hooked under a
+        // pipe against it and tip the machine (measured: lift ratio 1.3).
+        let advance = reflex.offset_m - plan.reflex_offset_m;
+        if advance > 0.0 {
+            if !plan.reflex_retracting {
+                let n = Vector2::new(-plan.terrain_slope_rad.sin(), plan.terrain_slope_rad.cos());
+                let f = Vector2::new(w[0], w[1]);
+                let away = if f.norm() > 1.0 { f / f.norm() } else { n };
+                let d = n + away;
+                plan.reflex_dir = if d.norm() > 1e-6 { d / d.norm() } else { n };
+            }
+            plan.reflex_vec += plan.reflex_dir * advance;
+        } else if advance < 0.0 && plan.reflex_offset_m > 0.0 {
+            plan.reflex_vec *= reflex.offset_m / plan.reflex_offset_m;
+        }
+        plan.reflex_offset_m = reflex.offset_m;
+        plan.reflex_retracting = reflex.active;
+        let normal = [plan.reflex_vec.x, plan.reflex_vec.y];
+        // The lag is to the retracted plan: a retraction is not the bucket falling behind.
+        let lag_m = (measured.x_m - plan.states[0].y - normal[0])
+            .hypot(measured.z_m - plan.states[1].y - normal[1]);
         let slowdown = 1.0 + self.phase_stop_per_m2 * lag_m * lag_m;
-        let dt = self.step_s / slowdown;
         // The plan waits, the modulation does not: the coupling acts in real time (its
         // velocity term scaled by the slowdown), or a bucket stuck under a force above
         // the pattern would freeze the very path bend that frees it — measured: stalled
         // on the buried pipe for 10 s at fb = 1 before this.
         let c = [c[0] * slowdown, c[1] * slowdown];
-        let couplings = [
-            Coupling::new(c[0], (c[0] - plan.coupling[0]) / dt),
-            Coupling::new(c[1], (c[1] - plan.coupling[1]) / dt),
-            Coupling::NONE,
-        ];
         // Step a copy: if the pose is out of reach the plan stays where it was.
         let mut states = plan.states;
-        let pose = plan.dmp.step(&mut states, dt, couplings);
+        let (mut pose, dt) = if reflex.active {
+            // While the reflex retracts the plan waits where it is: going on would drive
+            // the bucket further into what it struck.
+            ([states[0].y, states[1].y, states[2].y], 0.0)
+        } else {
+            let dt = self.step_s / slowdown;
+            let couplings = [
+                Coupling::new(c[0], (c[0] - plan.coupling[0]) / dt),
+                Coupling::new(c[1], (c[1] - plan.coupling[1]) / dt),
+                Coupling::NONE,
+            ];
+            (plan.dmp.step(&mut states, dt, couplings), dt)
+        };
+        pose[0] += normal[0];
+        pose[1] += normal[1];
         let tip = exc_model::TipPose {
             x_m: pose[0],
             z_m: pose[1],
@@ -456,7 +558,7 @@ impl Controller {
         }
         let rate = self
             .last_ref
-            .map_or(Vector3::zeros(), |last| (limited - last) / dt);
+            .map_or(Vector3::zeros(), |last| (limited - last) / self.step_s);
         // The plan is over: the load goes to the truck, the reference moving on as it was.
         if let Some(plan) = self.plan.as_mut()
             && plan.elapsed_s >= tau
@@ -486,6 +588,7 @@ impl Controller {
             modulation,
             phase,
             pattern_time_s,
+            reflex,
         }
     }
 
@@ -640,6 +743,7 @@ impl Controller {
             modulation: ModulatorOutput::default(),
             phase,
             pattern_time_s: None,
+            reflex: ReflexOutput::default(),
         }
     }
 
@@ -722,6 +826,7 @@ impl Controller {
             modulation: ModulatorOutput::default(),
             phase,
             pattern_time_s: None,
+            reflex: ReflexOutput::default(),
         }
     }
 }
@@ -759,8 +864,8 @@ mod tests {
     use super::*;
     use crate::plan::imitate_plan;
     use exc_messages::Validity;
-    use exc_model::MachineParams;
-    use exc_modulator::PatternSample;
+    use exc_model::ExcavatorModel;
+    use exc_modulator::{ForcePattern, PatternSample};
 
     const CONTROL: &str = include_str!("../../../config/control.toml");
 
@@ -770,7 +875,8 @@ mod tests {
     }
 
     fn controller_with(mode: ControlMode, config: &ControlConfig) -> (Controller, NominalPlan) {
-        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let params = MachineParams::embedded_default().unwrap();
+        let model = ExcavatorModel::new(&params).unwrap();
         // A flat 50 kN pattern.
         let pattern = ForcePattern::new(
             vec![
@@ -789,7 +895,7 @@ mod tests {
         )
         .unwrap();
         let dmp = DmpConfig::default();
-        let c = Controller::new(&model, config, dmp, pattern, 1.0, mode).unwrap();
+        let c = Controller::new(&params, config, dmp, pattern, 1.0, mode).unwrap();
         // A horizontal drag 0.3 m below the start posture's tip.
         let start = model.kinematics.forward(&Vector3::new(0.35, -1.4, -0.5));
         let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
@@ -804,7 +910,8 @@ mod tests {
     /// The state of an arm at rest at the start posture, holding itself against gravity
     /// (pressures from the model's holding torque) plus `extra_nm` of external load.
     fn state_at_rest(seq: u64, extra_nm: [f64; 3]) -> MachineState {
-        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let params = MachineParams::embedded_default().unwrap();
+        let model = ExcavatorModel::new(&params).unwrap();
         let theta = Vector3::new(0.35, -1.4, -0.5);
         let tau = model.dynamics.gravity_torque(&theta) - Vector3::from(extra_nm);
         let arms = model.cylinders.moment_arms_m(&theta);
@@ -959,7 +1066,8 @@ mod tests {
         // ground contact, which would end the return early.
         config.modulation.contact_force_n = 1e12;
         let (mut c, plan) = controller_with(ControlMode::Nominal, &config);
-        let model = ExcavatorModel::new(&MachineParams::embedded_default().unwrap()).unwrap();
+        let params = MachineParams::embedded_default().unwrap();
+        let model = ExcavatorModel::new(&params).unwrap();
         let dump = model
             .kinematics
             .inverse(&config.transfer.dump_tip.pose())

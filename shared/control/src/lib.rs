@@ -8,6 +8,8 @@
 //!   once per sample. It holds, saying why, on an invalid state or plan.
 //! * [`ControlConfig`] — `config/control.toml`.
 //! * [`plan`] — a demonstrated path imitated into a `NominalPlan` message and back.
+//! * [`reflex`] — the strike reflex: the machine's utilisation of its limits predicted
+//!   from the estimate and the pressures; past its trigger the tip retracts at once.
 //! * [`TransferConfig`] — between cycles, the load carried to the truck and poured, and
 //!   the bucket returned to the next plan's start.
 //!
@@ -18,9 +20,12 @@
 mod config;
 mod controller;
 pub mod plan;
+pub mod reflex;
 mod transfer;
 
-pub use config::{ControlConfig, ModulationConfig, StateChecks, Tracking};
+pub use config::{
+    ControlConfig, ModulationConfig, PatternSource, ReflexConfig, StateChecks, Tracking,
+};
 pub use controller::{ControlMode, ControlOutput, ControlStats, Controller};
 pub use exc_messages::CyclePhase;
 pub use transfer::{PoseConfig, TransferConfig};

@@ -28,7 +28,7 @@ use exc_messages::{
     CanFrameBatch, CyclePhase, Header, MachineState, Name, NominalPlan, SupervisorStatus,
     TerrainFeatures,
 };
-use exc_modulator::ForcePattern;
+use exc_modulator::{ForcePattern, Patterns};
 use exc_plant::open_loop::{
     CycleMeter, CycleReport, Replay, STEP_S, actuator_frame, command_frame,
 };
@@ -93,8 +93,8 @@ pub struct CycleSetup {
     pub control: ControlConfig,
     /// `config/dmp.toml`.
     pub dmp: DmpConfig,
-    /// The expert force pattern the controller follows.
-    pub pattern: ForcePattern,
+    /// The expert force pattern(s) the controller follows.
+    pub pattern: Patterns,
     /// The taught path of the scenario, with the scenario's depth offset applied.
     pub trajectory: Trajectory,
     /// Where the pattern was read from.
@@ -122,7 +122,7 @@ impl CycleSetup {
         let dmp = DmpConfig::load(&config_dir.join("dmp.toml")).map_err(config_error)?;
         // The taught paths follow the taught cycle's pattern (see control.toml).
         let pattern_path = config_dir.join(&control.modulation.taught_pattern);
-        let pattern = ForcePattern::load(&pattern_path).map_err(config_error)?;
+        let pattern = Patterns::Single(ForcePattern::load(&pattern_path).map_err(config_error)?);
         let file = &sim.scenario.trajectory.file;
         let path = if file.contains('/') {
             PathBuf::from(file)
@@ -159,8 +159,15 @@ impl CycleSetup {
         model: &Path,
     ) -> Result<Self, HeadlessError> {
         let mut setup = Self::load(config_dir, scenario, sets)?;
-        setup.pattern_path = config_dir.join(&setup.control.modulation.pattern);
-        setup.pattern = ForcePattern::load(&setup.pattern_path).map_err(config_error)?;
+        let m = &setup.control.modulation;
+        setup.pattern_path = config_dir.join(match m.pattern_source {
+            exc_control::PatternSource::Terrain => &m.pattern_set,
+            exc_control::PatternSource::Single => &m.pattern,
+        });
+        setup.pattern = setup
+            .control
+            .learned_patterns(config_dir)
+            .map_err(config_error)?;
         let policy = exc_policy::Policy::load(model).map_err(config_error)?;
         policy
             .check_dmp(setup.dmp.tau_s, setup.dmp.basis, setup.dmp.gains.alpha_s)
@@ -245,6 +252,8 @@ pub struct CycleResult {
     pub joint_limited_steps: u64,
     /// Plans started where the approach touched the ground, before the plan's own start.
     pub contact_starts: u64,
+    /// Strikes the controller's reflex retracted from.
+    pub strikes: u64,
     /// Times the estimate crossed the force limit.
     pub would_halt_count: u32,
     /// The most soil the bucket holds in this cycle's soil over its rated load (the fill
@@ -267,7 +276,6 @@ pub fn run_cycle(
     mut observe: impl FnMut(&StepView<'_>),
 ) -> Result<CycleResult, HeadlessError> {
     let scenario = &setup.sim.scenario;
-    let model = exc_model::ExcavatorModel::new(&setup.sim.machine).map_err(config_error)?;
     let control_mode = match mode {
         Mode::Modulated => ControlMode::Modulated,
         Mode::ModulatedAdaptive => ControlMode::ModulatedAdaptive,
@@ -284,7 +292,7 @@ pub fn run_cycle(
         control.tracking.phase_stop_per_m2 = 0.0;
     }
     let mut controller = Controller::new(
-        &model,
+        &setup.sim.machine,
         &control,
         setup.dmp,
         setup.pattern.clone(),
@@ -422,6 +430,7 @@ pub fn run_cycle(
         hold_steps: stats.holds,
         joint_limited_steps: stats.joint_limited,
         contact_starts: stats.contact_starts,
+        strikes: stats.strikes,
         would_halt_count: supervisor.status().would_halt_count,
         capacity_fill_ratio: exc_plant::world::bucket_capacity_kg(
             &setup.sim.machine,

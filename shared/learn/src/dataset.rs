@@ -606,6 +606,71 @@ pub fn force_pattern(samples: &[&Sample]) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
+/// The force pattern of `samples` per terrain (the logs' terrain metadata), each keyed by
+/// the mean slope its cycles' features measured: (terrain, slope, cycles, pattern), in
+/// slope order — what `config/expert/patterns.toml` holds.
+pub fn terrain_patterns(samples: &[&Sample]) -> Vec<TerrainPattern> {
+    let mut by: BTreeMap<&str, Vec<&Sample>> = BTreeMap::new();
+    for s in samples {
+        by.entry(s.terrain.as_str()).or_default().push(s);
+    }
+    let mut out: Vec<TerrainPattern> = by
+        .into_iter()
+        .map(|(terrain, mine)| TerrainPattern {
+            terrain: terrain.to_owned(),
+            slope_rad: mine.iter().map(|s| s.features.slope_rad).sum::<f64>() / mine.len() as f64,
+            cycles: mine.len(),
+            pattern: force_pattern(&mine),
+        })
+        .collect();
+    out.sort_by(|a, b| a.slope_rad.total_cmp(&b.slope_rad));
+    out
+}
+
+/// One terrain's pattern.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TerrainPattern {
+    /// The terrain's name (log metadata).
+    pub terrain: String,
+    /// The mean slope of its cycles' features (rad).
+    pub slope_rad: f64,
+    /// Cycles it is the mean of.
+    pub cycles: usize,
+    /// (t, mean, sd) over the normalised cycle.
+    pub pattern: Vec<(f64, f64, f64)>,
+}
+
+/// The pattern-set file (`config/expert/patterns.toml`'s format) of `terrains`.
+pub fn pattern_set_toml(terrains: &[TerrainPattern], description: &str, source: &str) -> String {
+    let mut text = format!(
+        "# Expert force patterns by terrain (DESIGN §6, thesis §3.3; issue 14), written by\n\
+         # `exc dataset`: for each terrain of the demonstrations, the mean and spread of the\n\
+         # estimated tip force over the experts' cycles on it (contact to 0.5 m above the\n\
+         # ground, normalised to 6.5 s), keyed by the mean slope its cycles' features\n\
+         # measured. The controller follows the one of each plan's terrain slope.\n\
+         description = \"{}\"\n\
+         source = \"{}\"\n",
+        description.replace('"', "'"),
+        source.replace('"', "'")
+    );
+    for t in terrains {
+        text.push_str(&format!(
+            "\n[[terrain]]\nname = \"{}\"\nslope_rad = {:.5}\ncycles = {}\n",
+            t.terrain.replace('"', "'"),
+            t.slope_rad,
+            t.cycles
+        ));
+        for (time, mean, sd) in &t.pattern {
+            text.push_str(&format!(
+                "\n[[terrain.sample]]\nt_s = {time:.3}\nmean_n = {:.1}\nsd_n = {:.1}\n",
+                mean.max(0.0),
+                sd.max(0.0)
+            ));
+        }
+    }
+    text
+}
+
 /// One row of the operators' table (thesis Table 3.2).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OperatorRow {

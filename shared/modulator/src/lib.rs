@@ -210,6 +210,8 @@ pub struct Modulator {
     pattern: ForcePattern,
     scale: f64,
     f_margin_n: f64,
+    deepen_gain: f64,
+    deadband_sd: f64,
 }
 
 impl Modulator {
@@ -234,7 +236,38 @@ impl Modulator {
             pattern,
             scale,
             f_margin_n,
+            deepen_gain: 1.0,
+            deadband_sd: 0.0,
         })
+    }
+
+    /// Shapes the feedback (issue 14): a force error within `deadband_sd` × the pattern's
+    /// sd is the experts' own spread and bends nothing (the excess beyond it does), and
+    /// the deepening side (force below the pattern) is weighted by `deepen_gain` ∈ (0, 1]
+    /// — soil resistance grows steeply with depth, so going down overshoots where going
+    /// up relieves. `(1, 0)` is eq. 3.1 as the thesis has it.
+    pub fn with_shaping(
+        mut self,
+        deepen_gain: f64,
+        deadband_sd: f64,
+    ) -> Result<Self, ModulatorError> {
+        if !(deepen_gain.is_finite() && deepen_gain > 0.0 && deepen_gain <= 1.0) {
+            return Err(ModulatorError::OutOfRange {
+                key: "modulator.deepen_gain",
+                value: deepen_gain,
+                range: "(0, 1]",
+            });
+        }
+        if !(deadband_sd.is_finite() && (0.0..=10.0).contains(&deadband_sd)) {
+            return Err(ModulatorError::OutOfRange {
+                key: "modulator.deadband_sd",
+                value: deadband_sd,
+                range: "[0, 10]",
+            });
+        }
+        self.deepen_gain = deepen_gain;
+        self.deadband_sd = deadband_sd;
+        Ok(self)
     }
 
     /// The pattern.
@@ -245,6 +278,11 @@ impl Modulator {
     /// The medium scale in use.
     pub fn scale(&self) -> f64 {
         self.scale
+    }
+
+    /// Follows `pattern` from now on (a new plan's terrain), at the same scale.
+    pub fn set_pattern(&mut self, pattern: ForcePattern) {
+        self.pattern = pattern;
     }
 
     /// Replaces the medium scale (e.g. from an online estimate); out-of-range values are
@@ -276,7 +314,10 @@ impl Modulator {
             };
         }
         let error_n = force_n - pattern_n;
-        let fb = (error_n / self.f_margin_n).clamp(-1.0, 1.0);
+        let band = self.deadband_sd * pattern_sd_n;
+        let beyond = error_n.signum() * (error_n.abs() - band).max(0.0);
+        let fb = (beyond / self.f_margin_n).clamp(-1.0, 1.0);
+        let fb = if fb < 0.0 { fb * self.deepen_gain } else { fb };
         let angle = trajectory_slope_rad - terrain_slope_rad;
         ModulatorOutput {
             pattern_n,
@@ -284,6 +325,175 @@ impl Modulator {
             error_n,
             feedback_ratio: fb,
             coupling: [-fb * angle.sin(), fb * angle.cos()],
+        }
+    }
+}
+
+/// The experts' patterns by terrain (`config/expert/patterns.toml`, written by `exc
+/// dataset` from the same expert cycles the planner imitates): one pattern per terrain of
+/// the demonstrations, keyed by the slope its cycles' features measured. The pattern for
+/// a plan is the one of its terrain's slope, interpolated sample by sample between the
+/// two nearest (clamped beyond the ends) — the pattern that fits the plan, where a single
+/// mean over every terrain (the thesis's) is too high on slopes and too low on flat
+/// ground.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PatternSet {
+    /// (slope, pattern), slopes strictly increasing; every pattern has the same times.
+    terrains: Vec<(f64, String, ForcePattern)>,
+    /// Where the set comes from.
+    pub source: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatternSetFile {
+    description: String,
+    source: String,
+    terrain: Vec<TerrainPatternFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TerrainPatternFile {
+    name: String,
+    slope_rad: f64,
+    cycles: usize,
+    sample: Vec<PatternSample>,
+}
+
+impl PatternSet {
+    /// A set from (terrain name, its slope, its pattern): at least one, slopes distinct and
+    /// within ±π/2, every pattern sampled at the same times.
+    pub fn new(
+        mut terrains: Vec<(String, f64, ForcePattern)>,
+        source: &str,
+    ) -> Result<Self, ModulatorError> {
+        let invalid = |reason: String| ModulatorError::Pattern {
+            origin: source.to_owned(),
+            reason,
+        };
+        if terrains.is_empty() {
+            return Err(invalid("has no terrain".into()));
+        }
+        for (name, slope, _) in &terrains {
+            if !(slope.is_finite() && slope.abs() < std::f64::consts::FRAC_PI_2) {
+                return Err(invalid(format!(
+                    "terrain `{name}`: slope_rad = {slope} is not a slope"
+                )));
+            }
+        }
+        terrains.sort_by(|a, b| a.1.total_cmp(&b.1));
+        for pair in terrains.windows(2) {
+            if pair[1].1 - pair[0].1 < 1e-6 {
+                return Err(invalid(format!(
+                    "terrains `{}` and `{}` have the same slope",
+                    pair[0].0, pair[1].0
+                )));
+            }
+        }
+        let times = |p: &ForcePattern| p.samples().iter().map(|s| s.t_s).collect::<Vec<_>>();
+        let first = times(&terrains[0].2);
+        for (name, _, p) in &terrains {
+            if times(p) != first {
+                return Err(invalid(format!(
+                    "terrain `{name}` is not sampled at the same times as `{}`",
+                    terrains[0].0
+                )));
+            }
+        }
+        Ok(Self {
+            terrains: terrains.into_iter().map(|(n, s, p)| (s, n, p)).collect(),
+            source: source.to_owned(),
+        })
+    }
+
+    /// Parses a pattern-set file (`origin` names it in errors).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ModulatorError> {
+        let file: PatternSetFile = toml::from_str(text).map_err(|e| ModulatorError::Pattern {
+            origin: origin.to_owned(),
+            reason: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        let _ = file.description;
+        let source = format!("{origin} ({})", file.source);
+        let terrains = file
+            .terrain
+            .into_iter()
+            .map(|t| {
+                let _ = t.cycles;
+                let pattern =
+                    ForcePattern::new(t.sample, &format!("{origin}: terrain `{}`", t.name))?;
+                Ok((t.name, t.slope_rad, pattern))
+            })
+            .collect::<Result<Vec<_>, ModulatorError>>()?;
+        Self::new(terrains, &source)
+    }
+
+    /// Reads a pattern-set file.
+    pub fn load(path: &Path) -> Result<Self, ModulatorError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ModulatorError::Pattern {
+            origin: origin.clone(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// The terrains: (name, slope).
+    pub fn terrains(&self) -> impl Iterator<Item = (&str, f64)> {
+        self.terrains.iter().map(|(s, n, _)| (n.as_str(), *s))
+    }
+
+    /// The pattern for a plan made for ground of `slope_rad`.
+    pub fn for_slope(&self, slope_rad: f64) -> ForcePattern {
+        let t = &self.terrains;
+        let i = t.partition_point(|(s, _, _)| *s <= slope_rad);
+        let (a, b, u) = if i == 0 {
+            (&t[0], &t[0], 0.0)
+        } else if i == t.len() {
+            (&t[i - 1], &t[i - 1], 0.0)
+        } else {
+            let (lo, hi) = (&t[i - 1], &t[i]);
+            (lo, hi, ((slope_rad - lo.0) / (hi.0 - lo.0)).clamp(0.0, 1.0))
+        };
+        let samples =
+            a.2.samples()
+                .iter()
+                .zip(b.2.samples())
+                .map(|(x, y)| PatternSample {
+                    t_s: x.t_s,
+                    mean_n: x.mean_n + u * (y.mean_n - x.mean_n),
+                    sd_n: x.sd_n + u * (y.sd_n - x.sd_n),
+                })
+                .collect();
+        ForcePattern {
+            samples,
+            source: format!("{} at {:.1}°", self.source, slope_rad.to_degrees()),
+        }
+    }
+}
+
+/// The pattern a controller follows: one for every plan (the thesis's), or the one of
+/// each plan's terrain.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Patterns {
+    /// The same pattern for every plan.
+    Single(ForcePattern),
+    /// The pattern of the plan's terrain slope.
+    ByTerrain(PatternSet),
+}
+
+impl From<ForcePattern> for Patterns {
+    fn from(p: ForcePattern) -> Self {
+        Patterns::Single(p)
+    }
+}
+
+impl Patterns {
+    /// The pattern for a plan made for ground of `slope_rad`.
+    pub fn for_slope(&self, slope_rad: f64) -> ForcePattern {
+        match self {
+            Patterns::Single(p) => p.clone(),
+            Patterns::ByTerrain(set) => set.for_slope(slope_rad),
         }
     }
 }
@@ -370,5 +580,142 @@ mod tests {
         let mut m = Modulator::new(ramp(), 1.0, 5000.0).unwrap();
         assert!(m.set_scale(-1.0).is_err());
         assert_eq!(m.scale(), 1.0);
+    }
+
+    fn flat(mean: f64, sd: f64) -> ForcePattern {
+        ForcePattern::new(
+            [0.0, 3.0, 6.5]
+                .iter()
+                .map(|&t_s| PatternSample {
+                    t_s,
+                    mean_n: mean,
+                    sd_n: sd,
+                })
+                .collect(),
+            "flat",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_plans_pattern_is_its_terrains_and_interpolated_between_terrains() {
+        let set = PatternSet::new(
+            vec![
+                ("slope-30".into(), 0.5, flat(80e3, 10e3)),
+                ("flat".into(), 0.0, flat(120e3, 20e3)),
+            ],
+            "set",
+        )
+        .unwrap();
+        let at = |slope: f64| set.for_slope(slope).at(3.0);
+        assert_eq!(at(0.0), (120e3, 20e3));
+        assert_eq!(at(0.5), (80e3, 10e3));
+        let (mean, sd) = at(0.25);
+        assert!((mean - 100e3).abs() < 1e-6 && (sd - 15e3).abs() < 1e-6);
+        // Beyond the demonstrated terrains: the nearest, not an extrapolation.
+        assert_eq!(at(-0.3), (120e3, 20e3));
+        assert_eq!(at(0.9), (80e3, 10e3));
+        // The thesis's single pattern for comparison: the same for every terrain.
+        let single = Patterns::from(flat(90e3, 5e3));
+        assert_eq!(single.for_slope(0.4).at(3.0), (90e3, 5e3));
+    }
+
+    #[test]
+    fn a_set_that_cannot_be_interpolated_is_refused() {
+        let other_times = ForcePattern::new(
+            vec![
+                PatternSample {
+                    t_s: 0.0,
+                    mean_n: 0.0,
+                    sd_n: 0.0,
+                },
+                PatternSample {
+                    t_s: 6.5,
+                    mean_n: 1.0,
+                    sd_n: 0.0,
+                },
+            ],
+            "x",
+        )
+        .unwrap();
+        for (terrains, needle) in [
+            (vec![], "no terrain"),
+            (
+                vec![
+                    ("a".into(), 0.1, flat(1.0, 0.0)),
+                    ("b".into(), 0.1, flat(2.0, 0.0)),
+                ],
+                "same slope",
+            ),
+            (
+                vec![
+                    ("a".into(), 0.0, flat(1.0, 0.0)),
+                    ("b".into(), 0.3, other_times),
+                ],
+                "same times",
+            ),
+            (vec![("a".into(), f64::NAN, flat(1.0, 0.0))], "not a slope"),
+        ] {
+            let error = PatternSet::new(terrains, "set.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                error.contains(needle) && error.contains("set.toml"),
+                "{error}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_shipped_terrain_patterns_reproduce_the_experts_mean_pattern() {
+        // Both written by `exc dataset` from the same expert cycles: the terrains'
+        // patterns weighted by their cycles are the mean over all of them.
+        let set = include_str!("../../../config/expert/patterns.toml");
+        let single = include_str!("../../../config/expert/pattern.toml");
+        let set = PatternSet::from_toml_str(set, "patterns.toml").unwrap();
+        let single = ForcePattern::from_toml_str(single, "pattern.toml").unwrap();
+        let file: PatternSetFile =
+            toml::from_str(include_str!("../../../config/expert/patterns.toml")).unwrap();
+        let total: usize = file.terrain.iter().map(|t| t.cycles).sum();
+        assert!(set.terrains().count() >= 2);
+        for (k, sample) in single.samples().iter().enumerate() {
+            let mean: f64 = file
+                .terrain
+                .iter()
+                .map(|t| t.sample[k].mean_n * t.cycles as f64)
+                .sum::<f64>()
+                / total as f64;
+            // The files round to 0.1 N; a mean clamped at 0 may differ by its rounding.
+            assert!(
+                (mean - sample.mean_n).abs() < 0.1,
+                "t = {}: {mean} vs {}",
+                sample.t_s,
+                sample.mean_n
+            );
+        }
+    }
+
+    #[test]
+    fn the_shaped_feedback_ignores_the_spread_and_deepens_gently() {
+        let m = Modulator::new(ramp(), 1.0, 10e3)
+            .unwrap()
+            .with_shaping(0.5, 1.0)
+            .unwrap();
+        // At t = 3 s the pattern is 40 ± 4 kN.
+        assert_eq!(m.step(3.0, 43e3, 0.0, 0.0).feedback_ratio, 0.0);
+        assert!((m.step(3.0, 49e3, 0.0, 0.0).feedback_ratio - 0.5).abs() < 1e-12);
+        assert!((m.step(3.0, 31e3, 0.0, 0.0).feedback_ratio + 0.25).abs() < 1e-12);
+        assert!(
+            Modulator::new(ramp(), 1.0, 10e3)
+                .unwrap()
+                .with_shaping(0.0, 1.0)
+                .is_err()
+        );
+        assert!(
+            Modulator::new(ramp(), 1.0, 10e3)
+                .unwrap()
+                .with_shaping(1.0, -1.0)
+                .is_err()
+        );
     }
 }

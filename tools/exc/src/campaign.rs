@@ -108,8 +108,9 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
     // Every setup is built (and so checked) before anything runs.
     let mut setups = Vec::with_capacity(cases.len());
     for case in &cases {
-        let mut sets = args.sets.to_vec();
-        sets.extend(case.scenario_sets(&campaign));
+        // The user's overrides come last: they win over the case's draw.
+        let mut sets = case.scenario_sets(&campaign);
+        sets.extend(args.sets.iter().cloned());
         let mut setup = load_setup(
             args.config,
             &campaign.base_scenario,

@@ -9,7 +9,8 @@ use serde_json::json;
 use exc_control::ControlConfig;
 use exc_dmp::DmpConfig;
 use exc_learn::dataset::{
-    Encoder, Sample, force_pattern, operator_table, pattern_toml, read_series, segment,
+    Encoder, Sample, force_pattern, operator_table, pattern_set_toml, pattern_toml, read_series,
+    segment, terrain_patterns,
 };
 use exc_model::{ExcavatorModel, MachineParams};
 use exc_terrain::FeatureConfig;
@@ -28,6 +29,9 @@ pub struct Args {
     /// The expert force pattern is written here (the controller's default pattern).
     #[arg(long, default_value = "config/expert/pattern.toml")]
     pattern_out: PathBuf,
+    /// The experts' patterns by terrain are written here (what learned plans follow).
+    #[arg(long, default_value = "config/expert/patterns.toml")]
+    pattern_set_out: PathBuf,
     /// Whose cycles make the force pattern (the logs' `operator` metadata).
     #[arg(long, default_value = "expert")]
     pattern_operator: String,
@@ -210,13 +214,32 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         "exc dataset",
     )
     .map_err(|e| anyhow::anyhow!("the force pattern is unusable: {e}"))?;
+    let terrains = terrain_patterns(&experts);
+    let set_text = pattern_set_toml(
+        &terrains,
+        &format!(
+            "{} {} cycles from {} logs, by terrain",
+            experts.len(),
+            args.pattern_operator,
+            files.len()
+        ),
+        "exc dataset",
+    );
+    // Both checked as the controller will read them before either replaces anything.
+    exc_modulator::PatternSet::from_toml_str(
+        &set_text,
+        &args.pattern_set_out.display().to_string(),
+    )
+    .map_err(|e| anyhow::anyhow!("the force patterns by terrain are unusable: {e}"))?;
     crate::output::write_bytes(&args.pattern_out, text.as_bytes())?;
+    crate::output::write_bytes(&args.pattern_set_out, set_text.as_bytes())?;
 
     if args.json {
         println!(
             "{}",
             json!({"samples": samples.len(), "skipped": skipped.len(), "dataset": dataset_path,
-                   "pattern": args.pattern_out, "operators": table})
+                   "pattern": args.pattern_out, "pattern_set": args.pattern_set_out,
+                   "operators": table})
         );
     } else {
         println!(

@@ -357,6 +357,8 @@ pub fn cycle_json(
         "halt_reason": result.halt_reason,
         "force_rmse_n": result.force_rmse_n,
         "pattern_sd_rms_n": result.pattern_sd_rms_n,
+        "strikes": result.strikes,
+        "capacity_fill_ratio": result.capacity_fill_ratio,
         "observer_rmse_n": result.observer_rmse_n,
         "max_depth_m": r.max_depth_m,
         "mass_balance_error": r.mass_balance_error,

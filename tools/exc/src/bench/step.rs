@@ -57,7 +57,7 @@ pub fn run(seconds: f64) -> anyhow::Result<StepReport> {
         .pattern_scale(&setup.sim.scenario.soil.preset)?;
     let new_controller = || -> anyhow::Result<Controller> {
         let mut c = Controller::new(
-            &model,
+            &setup.sim.machine,
             &setup.control,
             setup.dmp,
             setup.pattern.clone(),
