@@ -315,7 +315,7 @@ mod tests {
     #[test]
     fn bad_values_name_their_key() {
         for (from, to, key) in [
-            ("f_margin_n = 40000.0", "f_margin_n = -1.0", "f_margin_n"),
+            ("f_margin_n = 80000.0", "f_margin_n = -1.0", "f_margin_n"),
             (
                 "phase_stop_per_m2 = 25.0",
                 "phase_stop_per_m2 = -1.0",

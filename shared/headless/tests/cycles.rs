@@ -131,8 +131,9 @@ fn buried_pipe_modulation_removes_most_overloads() {
         "the modulated one does not"
     );
     assert!(!modulated.halted);
-    // Riding over the pipe costs soil: 3.69 of nominal's 3.92 t at this commit.
-    assert!(modulated.report.payload_t >= 0.9 * nominal.report.payload_t);
+    // Riding over the pipe costs soil: 3.50 of nominal's 3.96 t at this commit (the
+    // strike reflex keeps the cut above the pipe once struck; 3.69 of 3.92 t without it).
+    assert!(modulated.report.payload_t >= 0.85 * nominal.report.payload_t);
 }
 
 #[test]

@@ -36,7 +36,13 @@ pub struct CampaignArgs<'a> {
     pub sets: &'a [String],
     pub out: Option<&'a Path>,
     pub json: bool,
+    /// Also dig every case without an obstacle nominally with its plan shifted by
+    /// [`REACH_SHIFTS_M`]: whether any depth lands in the band without overload.
+    pub reachability: bool,
 }
+
+/// The plan depth shifts (m, positive: deeper) of `--reachability`, besides the plan's own.
+pub const REACH_SHIFTS_M: [f64; 4] = [-0.3, -0.15, 0.15, 0.3];
 
 fn input(error: impl std::fmt::Display) -> anyhow::Error {
     InputError(error.to_string()).into()
@@ -149,11 +155,19 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         }
     });
     bar.finish_and_clear();
+    let reachable = if args.reachability {
+        Some(reachability(args, &campaign, &cases, &runs)?)
+    } else {
+        None
+    };
     let wall_s = started.elapsed().as_secs_f64();
     let by_case = index(&runs);
     let families = groups(&cases, &by_case, false);
     let family_media = groups(&cases, &by_case, true);
-    let lines = acceptance(&cases, &by_case, &families);
+    let mut lines = acceptance(&cases, &by_case, &families);
+    if let Some(reachable) = &reachable {
+        lines.extend(reach_lines(&cases, &by_case, reachable));
+    }
     if let Some(dir) = args.out {
         write_plots(dir, &families)?;
     }
@@ -161,7 +175,13 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         let cases_json: Vec<serde_json::Value> = cases
             .iter()
             .enumerate()
-            .map(|(i, case)| case_json(i, case, &by_case[i], &campaign))
+            .map(|(i, case)| {
+                let mut value = case_json(i, case, &by_case[i], &campaign);
+                if let Some(reachable) = &reachable {
+                    value["band_reachable"] = json!(reachable[i]);
+                }
+                value
+            })
             .collect();
         let value = json!({
             "campaign": campaign_path.display().to_string(),
@@ -194,6 +214,102 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Per case (None for obstacle cases): whether a nominal cut at the plan's own depth or
+/// one of [`REACH_SHIFTS_M`] lands in the band without overload — what any controller
+/// that only moves the cut up or down could reach on this plant.
+fn reachability(
+    args: &CampaignArgs<'_>,
+    campaign: &Campaign,
+    cases: &[Case],
+    runs: &[Run],
+) -> anyhow::Result<Vec<Option<bool>>> {
+    let good = |r: &CycleResult| BAND.contains(&r.report.fill_ratio) && r.report.overload_s == 0.0;
+    let mut jobs = Vec::new();
+    for (i, case) in cases.iter().enumerate() {
+        if case.family == Family::Obstacle {
+            continue;
+        }
+        for shift in REACH_SHIFTS_M {
+            let mut sets = case.scenario_sets(campaign);
+            sets.extend(args.sets.iter().cloned());
+            // The planner's ground `shift` lower than the case's: the plan cuts deeper.
+            sets.push(format!(
+                "planner.features_bias.max_depth_m={}",
+                -(case.plan_depth_error_m + shift)
+            ));
+            let mut setup = load_setup(
+                args.config,
+                &campaign.base_scenario,
+                &sets,
+                args.planner,
+                args.model,
+            )
+            .map_err(|e| input(format!("case of seed {}: {e:#}", case.seed)))?;
+            setup.sim.soil = case.soil(&setup.sim.soil);
+            jobs.push((i, setup));
+        }
+    }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    let shifted: Vec<(usize, bool)> = crate::parallel::map(&jobs, |(i, setup)| {
+        let ok = run(setup, Mode::Nominal).is_ok_and(|r| good(&r));
+        bar.inc(1);
+        (*i, ok)
+    });
+    bar.finish_and_clear();
+    let mut reachable: Vec<Option<bool>> = cases
+        .iter()
+        .enumerate()
+        .map(|(i, case)| {
+            (case.family != Family::Obstacle).then(|| {
+                runs.iter().any(|r| {
+                    r.case == i && r.mode == Mode::Nominal && r.result.as_ref().is_ok_and(good)
+                })
+            })
+        })
+        .collect();
+    for (i, ok) in shifted {
+        if ok && let Some(r) = reachable[i].as_mut() {
+            *r = true;
+        }
+    }
+    Ok(reachable)
+}
+
+/// The band lines among the cases where it is reachable.
+fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reachable: &[Option<bool>]) -> Vec<Line> {
+    let members: Vec<usize> = (0..cases.len())
+        .filter(|&i| reachable[i] == Some(true))
+        .collect();
+    let judged = reachable.iter().filter(|r| r.is_some()).count();
+    let rate = |mode: Mode| {
+        members
+            .iter()
+            .filter(|&&i| {
+                ok(&by_case[i], mode).is_some_and(|r| BAND.contains(&r.report.fill_ratio))
+            })
+            .count() as f64
+            / members.len().max(1) as f64
+    };
+    [Mode::Modulated, Mode::ModulatedAdaptive]
+        .iter()
+        .map(|&mode| Line {
+            line: format!(
+                "{}: fill in the band in ≥ 85 % of the cases without obstacles where a nominal cut at some depth (the plan's, ±0.15, ±0.3 m) reaches it without overload",
+                mode.name()
+            ),
+            holds: !members.is_empty() && rate(mode) >= 0.85,
+            figures: format!(
+                "{:.0} % of {} cases (reachable: {} of {} without obstacles); nominal {:.0} %",
+                100.0 * rate(mode),
+                members.len(),
+                members.len(),
+                judged,
+                100.0 * rate(Mode::Nominal)
+            ),
+        })
+        .collect()
 }
 
 fn run(setup: &CycleSetup, mode: Mode) -> Result<CycleResult, String> {

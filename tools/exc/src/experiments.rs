@@ -51,6 +51,11 @@ pub struct Args {
     /// seed).
     #[arg(long, value_name = "N", conflicts_with_all = ["seeds", "scenarios", "roughness_m"])]
     campaign: Option<u64>,
+    /// With `--campaign`: also dig each case without an obstacle nominally with its plan
+    /// 0.15 and 0.3 m shallower and deeper, and judge the band among the cases where any
+    /// depth reaches it without overload (4 more cycles per case).
+    #[arg(long, requires = "campaign")]
+    reachability: bool,
     /// With `--campaign`: write the campaign's plots (SVG) into this directory.
     #[arg(long, value_name = "DIR", requires = "campaign")]
     out: Option<PathBuf>,
@@ -144,6 +149,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             sets: &args.sets,
             out: args.out.as_deref(),
             json: args.json,
+            reachability: args.reachability,
         });
     }
     if args.seeds == 0 || args.seeds > 1000 {
