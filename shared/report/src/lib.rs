@@ -652,6 +652,7 @@ fn path_plot(a: &Analysis) -> Result<Option<Plot>, ReportError> {
         }
         chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
@@ -738,7 +739,7 @@ pub fn grouped_bars(
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max)
         .max(1e-9)
-        * 1.2;
+        * 1.5;
     let width = 1.0 / (series.len() as f64 + 1.0);
     let mut svg = String::new();
     {
@@ -781,7 +782,7 @@ pub fn grouped_bars(
             .draw_series(groups.iter().enumerate().map(|(g, name)| {
                 Text::new(
                     name.clone(),
-                    (g as f64 + 0.5 * width, top * 0.97),
+                    (g as f64 + 0.5 * width, top * 0.8),
                     ("sans-serif", 14),
                 )
             }))
