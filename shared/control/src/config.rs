@@ -55,6 +55,8 @@ pub struct ReflexConfig {
     pub retract_speed_m_s: f64,
     /// The most it retracts in one cut, m, (0, 2].
     pub max_retract_m: f64,
+    /// The reference's jump at a strike's onset, m, [0, 0.5] (then it ramps).
+    pub onset_step_m: f64,
     /// Speed at which a retraction is given back while the utilisation is below
     /// `release`, m/s, [0, 5] (0: kept for the rest of the cut).
     pub restore_speed_m_s: f64,
@@ -291,6 +293,7 @@ impl ControlConfig {
         within("pattern_sd_floor_n", r.pattern_sd_floor_n, 0.0, 1e6, false)?;
         within("retract_speed_m_s", r.retract_speed_m_s, 0.0, 5.0, true)?;
         within("max_retract_m", r.max_retract_m, 0.0, 2.0, true)?;
+        within("onset_step_m", r.onset_step_m, 0.0, 0.5, false)?;
         within("restore_speed_m_s", r.restore_speed_m_s, 0.0, 5.0, false)?;
         within("track_friction", r.track_friction, 0.0, 2.0, true)?;
         Ok(())

@@ -224,11 +224,15 @@ impl StrikeReflex {
         let active =
             predicted >= c.trigger || far_above_pattern || (self.was_active && u >= c.release);
         if active {
+            let mut step = c.retract_speed_m_s * dt_s;
             if !self.was_active {
                 self.strikes += 1;
+                // At the onset the reference jumps: the servo's flow follows the position
+                // error, and a strike loads faster than a ramp would open the valve.
+                step += c.onset_step_m;
             }
             self.active_steps += 1;
-            self.offset_m = (self.offset_m + c.retract_speed_m_s * dt_s).min(c.max_retract_m);
+            self.offset_m = (self.offset_m + step).min(c.max_retract_m);
         } else if u < c.release {
             // Well clear of the limits the plan's own depth comes back, slowly.
             self.offset_m = (self.offset_m - c.restore_speed_m_s * dt_s).max(0.0);
@@ -260,6 +264,7 @@ mod tests {
             retract_speed_m_s: 0.5,
             max_retract_m: 0.4,
             restore_speed_m_s: 0.0,
+            onset_step_m: 0.0,
             track_friction: 0.55,
         }
     }
