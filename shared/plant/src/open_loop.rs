@@ -58,6 +58,8 @@ pub struct CycleReport {
     /// The largest base-lift utilisation (tipping moment over holding moment; 1 = the
     /// base lifts), over the cycle.
     pub peak_lift_ratio: f64,
+    /// The largest base pitch off the ground (either way), rad: how far a lift tipped it.
+    pub peak_pitch_rad: f64,
     /// Deepest point of the tip below the original surface.
     pub max_depth_m: f64,
     /// |soil taken from the terrain − payload − spill| relative to the soil moved.
@@ -218,6 +220,7 @@ impl CycleMeter {
         let depth = self.original.height_at_m(truth.tip.x) - truth.tip.y;
         report.max_depth_m = report.max_depth_m.max(depth);
         report.peak_lift_ratio = report.peak_lift_ratio.max(truth.lift_ratio);
+        report.peak_pitch_rad = report.peak_pitch_rad.max(truth.base_pitch_rad.abs());
         self.engaged |= truth.cut_depth_m > 0.0;
         let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
         if self.engaged && self.weighed.is_none() && height >= WEIGH_HEIGHT_M {

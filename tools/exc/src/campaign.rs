@@ -611,6 +611,10 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
             .iter()
             .map(|r| r.report.longest_overload_s)
             .fold(0.0, f64::max);
+        let pitch = results
+            .iter()
+            .map(|r| r.report.peak_pitch_rad)
+            .fold(0.0, f64::max);
         lines.push(Line {
             line: format!(
                 "{name}: obstacle strikes end within {:.0} ms, no tipping, and the cut goes on (fill ≥ 100 %)",
@@ -622,10 +626,11 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
                 && tipped == 0
                 && filled == results.len(),
             figures: format!(
-                "{} struck cases (nominal overloaded): back under the limits within {:.0} ms in {quick}, longest {:.0} ms; tipped in {tipped}; filled ≥ 100 % in {filled}",
+                "{} struck cases (nominal overloaded): back under the limits within {:.0} ms in {quick}, longest {:.0} ms; the base lifted in {tipped} (largest pitch {:.2}°); filled ≥ 100 % in {filled}",
                 struck.len(),
                 STRIKE_S * 1e3,
-                longest * 1e3
+                longest * 1e3,
+                pitch.to_degrees()
             ),
         });
         // 6. No halt without obstacles.

@@ -343,6 +343,7 @@ pub fn cycle_json(
         "approach_s": r.approach_s,
         "longest_overload_s": r.longest_overload_s,
         "peak_lift_ratio": r.peak_lift_ratio,
+        "peak_pitch_rad": r.peak_pitch_rad,
         "peak_force_n": r.peak_force_n,
         "overload_events": r.overload_events,
         "lift_events": r.lift_events,
