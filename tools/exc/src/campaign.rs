@@ -114,24 +114,7 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
     // Every setup is built (and so checked) before anything runs.
     let mut setups = Vec::with_capacity(cases.len());
     for case in &cases {
-        // The user's overrides come last: they win over the case's draw.
-        let mut sets = case.scenario_sets(&campaign);
-        sets.extend(args.sets.iter().cloned());
-        let mut setup = load_setup(
-            args.config,
-            &campaign.base_scenario,
-            &sets,
-            args.planner,
-            args.model,
-        )
-        .map_err(|e| input(format!("case of seed {}: {e:#}", case.seed)))?;
-        setup.sim.soil = case.soil(&setup.sim.soil);
-        setup
-            .sim
-            .soil
-            .validate()
-            .map_err(|e| input(format!("case of seed {}: {e}", case.seed)))?;
-        setups.push(setup);
+        setups.push(case_setup(args, &campaign, case, None)?);
     }
     let jobs: Vec<(usize, Mode)> = (0..cases.len())
         .flat_map(|c| MODES.iter().map(move |m| (c, *m)))
@@ -216,6 +199,34 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The cycle setup of `case`: the base scenario with the case's draw, then the user's
+/// `--set`s (they win), then `extra`; the case's soil, checked.
+fn case_setup(
+    args: &CampaignArgs<'_>,
+    campaign: &Campaign,
+    case: &Case,
+    extra: Option<String>,
+) -> anyhow::Result<CycleSetup> {
+    let mut sets = case.scenario_sets(campaign);
+    sets.extend(args.sets.iter().cloned());
+    sets.extend(extra);
+    let mut setup = load_setup(
+        args.config,
+        &campaign.base_scenario,
+        &sets,
+        args.planner,
+        args.model,
+    )
+    .map_err(|e| input(format!("case of seed {}: {e:#}", case.seed)))?;
+    setup.sim.soil = case.soil(&setup.sim.soil);
+    setup
+        .sim
+        .soil
+        .validate()
+        .map_err(|e| input(format!("case of seed {}: {e}", case.seed)))?;
+    Ok(setup)
+}
+
 /// Per case (None for obstacle cases): whether a nominal cut at the plan's own depth or
 /// one of [`REACH_SHIFTS_M`] lands in the band without overload — what any controller
 /// that only moves the cut up or down could reach on this plant.
@@ -232,23 +243,12 @@ fn reachability(
             continue;
         }
         for shift in REACH_SHIFTS_M {
-            let mut sets = case.scenario_sets(campaign);
-            sets.extend(args.sets.iter().cloned());
             // The planner's ground `shift` lower than the case's: the plan cuts deeper.
-            sets.push(format!(
+            let bias = format!(
                 "planner.features_bias.max_depth_m={}",
                 -(case.plan_depth_error_m + shift)
-            ));
-            let mut setup = load_setup(
-                args.config,
-                &campaign.base_scenario,
-                &sets,
-                args.planner,
-                args.model,
-            )
-            .map_err(|e| input(format!("case of seed {}: {e:#}", case.seed)))?;
-            setup.sim.soil = case.soil(&setup.sim.soil);
-            jobs.push((i, setup));
+            );
+            jobs.push((i, case_setup(args, campaign, case, Some(bias))?));
         }
     }
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
