@@ -75,6 +75,24 @@ struct PatternFile {
     sample: Vec<PatternSample>,
 }
 
+/// A pattern file's TOML, errors naming `origin`.
+fn parse<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, ModulatorError> {
+    toml::from_str(text).map_err(|e| ModulatorError::Pattern {
+        origin: origin.to_owned(),
+        reason: e.to_string().trim_end().replace('\n', " "),
+    })
+}
+
+/// A file's text and its name for errors.
+fn read(path: &Path) -> Result<(String, String), ModulatorError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| ModulatorError::Pattern {
+        origin: origin.clone(),
+        reason: e.to_string(),
+    })?;
+    Ok((text, origin))
+}
+
 /// The expert force pattern over the normalised cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForcePattern {
@@ -145,21 +163,14 @@ impl ForcePattern {
     /// Parses a pattern file (`description`, `source`, `[[sample]]` with `t_s`, `mean_n`,
     /// `sd_n`).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ModulatorError> {
-        let file: PatternFile = toml::from_str(text).map_err(|e| ModulatorError::Pattern {
-            origin: origin.to_owned(),
-            reason: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let file: PatternFile = parse(text, origin)?;
         let _ = file.description;
         Self::new(file.sample, &format!("{origin} ({})", file.source))
     }
 
     /// Reads a pattern file.
     pub fn load(path: &Path) -> Result<Self, ModulatorError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ModulatorError::Pattern {
-            origin: origin.clone(),
-            reason: e.to_string(),
-        })?;
+        let (text, origin) = read(path)?;
         Self::from_toml_str(&text, &origin)
     }
 
@@ -409,10 +420,7 @@ impl PatternSet {
 
     /// Parses a pattern-set file (`origin` names it in errors).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ModulatorError> {
-        let file: PatternSetFile = toml::from_str(text).map_err(|e| ModulatorError::Pattern {
-            origin: origin.to_owned(),
-            reason: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let file: PatternSetFile = parse(text, origin)?;
         let _ = file.description;
         let source = format!("{origin} ({})", file.source);
         let terrains = file
@@ -430,11 +438,7 @@ impl PatternSet {
 
     /// Reads a pattern-set file.
     pub fn load(path: &Path) -> Result<Self, ModulatorError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ModulatorError::Pattern {
-            origin: origin.clone(),
-            reason: e.to_string(),
-        })?;
+        let (text, origin) = read(path)?;
         Self::from_toml_str(&text, &origin)
     }
 
