@@ -38,6 +38,23 @@ pub fn bin_dir() -> &'static Path {
     })
 }
 
+/// The shipped flat-clay scenario's taught plan as the file the planner serves with
+/// `--taught-plan` (written once per test run).
+pub fn taught_plan() -> &'static str {
+    static FILE: OnceLock<String> = OnceLock::new();
+    FILE.get_or_init(|| {
+        let config = workspace().join("config");
+        let setup = exc_headless::CycleSetup::load(&config, "flat-clay", &[])
+            .expect("the shipped flat-clay scenario loads");
+        let path =
+            std::env::temp_dir().join(format!("exc-tests-{}-taught.json", std::process::id()));
+        setup
+            .write_taught_plan(&path)
+            .expect("the taught plan can be written to the temp dir");
+        path.display().to_string()
+    })
+}
+
 /// Path of a workspace binary.
 pub fn binary(name: &str) -> PathBuf {
     bin_dir().join(name)

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use exc_bus::{Bus, ServicePrefix};
 use exc_can::excavator;
 use exc_messages::{HaltReason, SupervisorState, channels};
-use exc_system_tests::{Proc, binary, unique_prefix, workspace};
+use exc_system_tests::{Proc, binary, taught_plan, unique_prefix, workspace};
 
 #[test]
 fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
@@ -26,7 +26,7 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
     let _supervisor = Proc::start(&binary("exc-supervisor"), &lockstep, &prefix);
     let _planner = Proc::start(
         &binary("exc-planner"),
-        &["--config", config, "--taught"],
+        &["--config", config, "--taught-plan", taught_plan()],
         &prefix,
     );
     let controller = Proc::start(
@@ -93,15 +93,13 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
     controller.signal(libc::SIGKILL);
     let (halted, detected, safe) = halt_and_stop(&statuses, &to_machine, killed, true);
     let safe = safe.unwrap();
-    assert!(safe < Duration::from_millis(500), "{safe:?}");
+    let deadline = death_deadline();
     assert!(
-        matches!(
-            halted.halt_reason,
-            HaltReason::ProcessDead | HaltReason::ProcessSilent | HaltReason::StaleState
-        ),
-        "{:?}",
-        halted.halt_reason
+        detected <= deadline && safe <= deadline,
+        "{detected:?}, {safe:?}"
     );
+    assert_eq!(halted.halt_reason, HaltReason::ProcessDead);
+    assert_eq!(halted.halt_detail.as_str(), "controller");
     println!(
         "kill -9 controller: {:?} ({}) detected after {:.0} ms, stop frame to the machine \
          after {:.0} ms",
@@ -343,9 +341,19 @@ fn silent_sensors_halt_as_invalid_data() {
     assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
 }
 
-/// Starts the lockstep set, lets it dig, SIGKILLs `victim`, and returns the halt and the
-/// detection time.
-fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64) {
+/// The shipped supervisor's lease (`lease_ns`, 10 ms): the deadline a critical process's
+/// death is answered within — noticed (a pidfd event), the set halted and a stop frame on
+/// the bus — as fast as a lapsed lease would stop the machine.
+fn death_deadline() -> Duration {
+    let text = std::fs::read_to_string(workspace().join("config/supervisor.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let lease_ns = table["lease_ns"].as_integer().unwrap();
+    Duration::from_nanos(u64::try_from(lease_ns).unwrap())
+}
+
+/// Starts the lockstep set, lets it dig, SIGKILLs `victim`, prints and checks the times
+/// to the halt and the stop frame, and returns the halt.
+fn kill_and_halt(victim: &str) -> exc_messages::SupervisorStatus {
     let prefix = unique_prefix(&format!("kill-{victim}"));
     let config = workspace().join("config");
     let config = config.to_str().unwrap();
@@ -364,7 +372,7 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
             "planner",
             Proc::start(
                 &binary("exc-planner"),
-                &["--config", config, "--taught"],
+                &["--config", config, "--taught-plan", taught_plan()],
                 &prefix,
             ),
         ),
@@ -412,32 +420,27 @@ fn kill_and_halt(victim: &str) -> (exc_messages::SupervisorStatus, Duration, u64
         halted.halt_detail.as_str(),
         detected.as_secs_f64() * 1e3
     );
+    let deadline = death_deadline();
+    assert!(
+        detected <= deadline,
+        "{victim}: detected after {detected:?}"
+    );
     if !driverless {
         let safe = safe.unwrap();
-        assert!(safe < Duration::from_millis(500), "{victim}: {safe:?}");
+        assert!(safe <= deadline, "{victim}: stop frame after {safe:?}");
     }
-    (halted, detected, step)
+    halted
 }
 
 #[test]
 fn killing_the_planner_or_the_driver_halts_the_set() {
-    let (status, detected, _) = kill_and_halt("planner");
-    assert_eq!(status.halt_reason, HaltReason::ProcessDead);
-    assert_eq!(status.halt_detail.as_str(), "planner");
-    // The pid check runs every 100 ms.
-    assert!(detected < Duration::from_millis(500), "{detected:?}");
-    // Without the driver the state stream stops: the 20 ms stale-state deadline usually
-    // fires before the next pid check.
-    let (status, detected, _) = kill_and_halt("sensor-driver");
-    assert!(
-        matches!(
-            status.halt_reason,
-            HaltReason::StaleState | HaltReason::ProcessDead
-        ),
-        "{:?}",
-        status.halt_reason
-    );
-    assert!(detected < Duration::from_millis(500), "{detected:?}");
+    // Deaths are kernel events (pidfd): each is noticed before any deadline runs out, and
+    // named (kill_and_halt asserts the times against the lease).
+    for victim in ["planner", "sensor-driver"] {
+        let status = kill_and_halt(victim);
+        assert_eq!(status.halt_reason, HaltReason::ProcessDead, "{victim}");
+        assert_eq!(status.halt_detail.as_str(), victim);
+    }
 }
 
 /// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`, the
@@ -450,7 +453,11 @@ fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
 /// [`start_set`] with extra arguments for the planner and the simulator.
 fn start_set_with(prefix: &str, config: &str, planner: &[&str], sim: &[&str]) -> Vec<Proc> {
     let lockstep = ["--config", config, "--clock", "lockstep"];
-    let planner_args = [&["--config", config, "--taught"][..], planner].concat();
+    let planner_args = [
+        &["--config", config, "--taught-plan", taught_plan()][..],
+        planner,
+    ]
+    .concat();
     let controller = [&lockstep[..], &["--taught-pattern"]].concat();
     let sim_args = [&lockstep[..], sim].concat();
     vec![
@@ -820,7 +827,7 @@ fn start_realtime_set(prefix: &str, config: &str) -> Vec<Proc> {
         Proc::start(&binary("exc-supervisor"), &realtime, prefix),
         Proc::start(
             &binary("exc-planner"),
-            &["--config", config, "--taught"],
+            &["--config", config, "--taught-plan", taught_plan()],
             prefix,
         ),
         Proc::start(&binary("exc-controller"), &controller, prefix),

@@ -12,7 +12,8 @@ use exc_bus::{Bus, Clock, Flow, ProcessLoop, RealtimeClock};
 use exc_messages::{ForceEstimate, MachineState, SimGroundTruth, TipWrench, Validity, channels};
 
 #[derive(Parser)]
-#[command(name = "exc-demo-publisher", about = "Synthetic 1 kHz test publisher")]
+/// Synthetic 1 kHz test publisher
+#[command(name = "exc-demo-publisher")]
 struct Args {
     /// Messages per second on each channel (1-5000).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=5000))]
@@ -23,8 +24,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    exc_bus::logging::run_main(|| publish(&args))
+    exc_bus::logging::run_main(|| publish(&Args::parse()))
 }
 
 fn publish(args: &Args) -> anyhow::Result<()> {
@@ -36,31 +36,18 @@ fn publish(args: &Args) -> anyhow::Result<()> {
     let process = ProcessLoop::new(&bus, &clock)?
         .with_period(Duration::from_nanos(1_000_000_000 / args.rate_hz))?;
     let mut sent = 0u64;
-    let mut failure = None;
-    let stats = process.run(|wake| {
-        if !wake.is_tick() {
-            return Flow::Continue;
+    let stats = process.try_run(|wake| -> anyhow::Result<Flow> {
+        if wake.is_tick() {
+            let stamp_ns = clock.now_ns();
+            let (state, force, truth) = sample(stamp_ns);
+            state_out.publish(state, stamp_ns)?;
+            force_out.publish(force, stamp_ns)?;
+            truth_out.publish(truth, stamp_ns)?;
+            sent += 1;
         }
-        let stamp_ns = clock.now_ns();
-        let (state, force, truth) = sample(stamp_ns);
-        let result = state_out
-            .publish(state, stamp_ns)
-            .and_then(|_| force_out.publish(force, stamp_ns))
-            .and_then(|_| truth_out.publish(truth, stamp_ns));
-        if let Err(error) = result {
-            failure = Some(error);
-            return Flow::Stop;
-        }
-        sent += 1;
-        if args.count.is_some_and(|count| sent >= count) {
-            Flow::Stop
-        } else {
-            Flow::Continue
-        }
+        let done = args.count.is_some_and(|count| sent >= count);
+        Ok(if done { Flow::Stop } else { Flow::Continue })
     })?;
-    if let Some(error) = failure {
-        return Err(error.into());
-    }
     tracing::info!(sent, overruns = stats.overruns, "demo publisher stopped");
     Ok(())
 }

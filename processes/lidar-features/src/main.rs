@@ -18,10 +18,8 @@ use exc_terrain::FeatureConfig;
 const LOG_EVERY: Duration = Duration::from_secs(5);
 
 #[derive(Parser)]
-#[command(
-    name = "exc-lidar-features",
-    about = "Terrain features from every LiDAR scan"
-)]
+/// Terrain features from every LiDAR scan
+#[command(name = "exc-lidar-features")]
 struct Args {
     /// The configuration directory (lidar-features.toml).
     #[arg(long, default_value = "config")]
@@ -29,8 +27,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    exc_bus::logging::run_main(|| run(&args))
+    exc_bus::logging::run_main(|| run(&Args::parse()))
 }
 
 fn load(args: &Args) -> anyhow::Result<FeatureConfig> {

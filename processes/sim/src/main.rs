@@ -3,9 +3,8 @@
 //! shared-memory CAN channel, LiDAR point clouds — plus the plant's ground truth, and takes
 //! actuator CAN frames back.
 //!
-//! Two clocks, one code path (DESIGN §2): `realtime` steps every millisecond of wall
-//! time; `lockstep` steps when the actuator command answering the last published step has
-//! arrived, so a cycle runs as fast as the processes can exchange messages.
+//! Two clocks, one code path (DESIGN §2): `realtime` steps every millisecond of wall time;
+//! `lockstep` steps on the command answering the last step (`exc_bus::lockstep`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -14,15 +13,14 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, Clock, ClockMode, Flow, LockstepClock, ProcessLoop, RealtimeClock};
+use exc_bus::{Bus, Clock, ClockMode, Flow, ProcessLoop, RunClock};
+use exc_lockstep::{Answer, REOFFER_PERIOD, StepOffer};
 use exc_messages::channels;
 use exc_plant::simulator::{SimOutput, Simulator};
 
-/// How long a lockstep step waits for its command before it is published again.
-const REOFFER_PERIOD: Duration = Duration::from_millis(100);
-
 #[derive(Parser)]
-#[command(name = "exc-sim", about = "The plant simulator as a process")]
+/// The plant simulator as a process
+#[command(name = "exc-sim")]
 struct Args {
     /// Scenario name under `<config>/scenarios/` (or a path).
     #[arg(long, default_value = "flat-clay")]
@@ -39,8 +37,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    exc_bus::logging::run_main(|| simulate(&args))
+    exc_bus::logging::run_main(|| simulate(&Args::parse()))
 }
 
 fn simulate(args: &Args) -> anyhow::Result<()> {
@@ -61,76 +58,42 @@ fn simulate(args: &Args) -> anyhow::Result<()> {
         }
         Ok(())
     };
-    let mut failure = None;
-    match args.clock {
-        ClockMode::Realtime => {
-            let clock = RealtimeClock;
-            exc_bus::realtime::request(true).map_err(anyhow::Error::msg)?;
-            let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
-            process.run(|wake| {
-                if !wake.is_tick() {
-                    return Flow::Continue;
-                }
-                let result = (|| -> anyhow::Result<()> {
-                    while let Some(batch) = commands.receive()? {
-                        sim.apply_commands(&batch);
-                    }
+    let clock = RunClock::start(args.clock)?;
+    let stepped = clock.is_lockstep();
+    let mut process = ProcessLoop::new(&bus, &clock)?;
+    if !stepped {
+        process = process.with_period(Duration::from_millis(1))?;
+    }
+    // Lockstep steps on each answer; realtime takes the commands in at its tick.
+    let on_command = stepped.then(|| process.on_data(&commands)).transpose()?;
+    let reoffer = process.every(REOFFER_PERIOD)?;
+    let mut offer = StepOffer::new();
+    process.try_run(|wake| -> anyhow::Result<Flow> {
+        if wake.is_tick() || on_command.as_ref().is_some_and(|t| wake.is(t)) {
+            while let Some(batch) = commands.receive()? {
+                let answer = offer.on_answer(batch.header.stamp_ns, sim.stamp_ns());
+                sim.apply_commands(&batch);
+                if stepped && answer == Answer::Current {
                     let out = sim.step()?;
-                    publish(out, clock.now_ns())
-                })();
-                Flow::stop_on_error(result, &mut failure)
-            })?;
-        }
-        ClockMode::Lockstep => {
-            let clock = LockstepClock::new();
-            let process = ProcessLoop::new(&bus, &clock)?;
-            let on_command = process.on_data(&commands)?;
-            // A step that got no answer is offered again, so a controller that connects
-            // (or restarts) after it was sent still gets it. Commands answer a step by its
-            // stamp, which a re-offer keeps.
-            let reoffer = process.every(REOFFER_PERIOD)?;
-            let mut answered = true;
-            process.run(|wake| {
-                if wake.is(&reoffer) {
-                    if answered {
-                        answered = false;
-                        return Flow::Continue;
-                    }
-                    return Flow::stop_on_error(
-                        publish(sim.output(), sim.stamp_ns()),
-                        &mut failure,
-                    );
+                    let stamp_ns = out.truth.header.stamp_ns;
+                    clock.advance_to(stamp_ns);
+                    publish(out, stamp_ns)?;
                 }
-                if !wake.is(&on_command) {
-                    return Flow::Continue;
-                }
-                let result = (|| -> anyhow::Result<()> {
-                    while let Some(batch) = commands.receive()? {
-                        let answers_now = batch.header.stamp_ns >= sim.stamp_ns();
-                        sim.apply_commands(&batch);
-                        if answers_now {
-                            answered = true;
-                            let out = sim.step()?;
-                            let stamp_ns = out.truth.header.stamp_ns;
-                            clock.advance_to(stamp_ns);
-                            publish(out, stamp_ns)?;
-                        }
-                    }
-                    Ok(())
-                })();
-                Flow::stop_on_error(result, &mut failure)
-            })?;
+            }
         }
-    }
-    match failure {
-        Some(error) => Err(error),
-        None => {
-            tracing::info!(
-                steps = sim.steps(),
-                command_timeouts = sim.command_timeouts(),
-                "simulator stopped"
-            );
-            Ok(())
+        if wake.is_tick() {
+            publish(sim.step()?, clock.now_ns())?;
         }
-    }
+        if stepped && wake.is(&reoffer) && offer.on_tick() {
+            publish(sim.output(), sim.stamp_ns())?;
+        }
+        Ok(Flow::Continue)
+    })?;
+    tracing::info!(
+        steps = sim.steps(),
+        reoffers = offer.reoffers(),
+        command_timeouts = sim.command_timeouts(),
+        "simulator stopped"
+    );
+    Ok(())
 }

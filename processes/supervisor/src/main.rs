@@ -1,15 +1,7 @@
-//! The supervisor process (DESIGN §10): a thin shell around `exc_supervisor::Supervisor`.
-//! It feeds the component every heartbeat, machine state and force estimate with the
-//! wall-clock time it received them, checks every 100 ms that the critical processes'
-//! pids (from their heartbeats) still exist, and
-//! every millisecond publishes the enable lease (valid for `lease_ns`; the sensor driver
-//! forwards actuator commands only under a fresh one) and, every 10 ms and on each change,
-//! its status.
-//!
-//! Liveness (heartbeats, pids) is CLOCK_MONOTONIC in both run clocks: it is about the
-//! real processes. In `--clock lockstep` the enable lease and the invalid-data tolerance
-//! run on machine time (the state stamps) and a lease follows every state, so the
-//! simulated machine's outcome does not depend on scheduling (`MachineClock::Lockstep`).
+//! The supervisor process (DESIGN §10): the bus around `exc_supervisor::Supervision`,
+//! fed every input with its wall-clock reception time (liveness is about the real
+//! processes, in both clocks); the critical pids' deaths come as kernel events (pidfd,
+//! `exc_bus::DeathWatch`). Every millisecond: the enable lease, and the status when due.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,15 +10,15 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, RealtimeClock, monotonic_ns};
-use exc_messages::{Name, SupervisorAction, SupervisorState, channels};
-use exc_supervisor::{MachineClock, MachineRange, Supervisor, SupervisorConfig, parse_mode};
+use exc_bus::{
+    Bus, ClockMode, DeathWatch, Flow, ProcessLoop, RealtimeClock, RunClock, monotonic_ns,
+};
+use exc_messages::channels;
+use exc_supervisor::Supervision;
 
-/// How often the critical processes' pids are checked.
-const NODE_CHECK: Duration = Duration::from_millis(100);
-
+/// The safety supervisor as a process
 #[derive(Parser)]
-#[command(name = "exc-supervisor", about = "The safety supervisor as a process")]
+#[command(name = "exc-supervisor")]
 struct Args {
     /// The configuration directory (supervisor.toml, excavator.toml).
     #[arg(long, default_value = "config")]
@@ -40,44 +32,13 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    exc_bus::logging::run_main(|| run(&args))
-}
-
-fn load(args: &Args) -> anyhow::Result<Supervisor> {
-    let path = args.config.join("supervisor.toml");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let mut config: SupervisorConfig = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.to_string().trim_end()))?;
-    if let Some(mode) = &args.mode {
-        parse_mode(mode)?;
-        config.mode = mode.clone();
-    }
-    let params = exc_model::MachineParams::load(args.config.join("excavator.toml"))?;
-    let limits = exc_model::JointLimits::from_params(&params);
-    let cylinders = exc_model::Cylinders::from_params(&params);
-    let machine = MachineRange {
-        min_rad: limits.min_rad.into(),
-        max_rad: limits.max_rad.into(),
-        max_force_n: cylinders
-            .cylinders
-            .iter()
-            .map(|c| c.force_limits_n(cylinders.relief_pressure_pa).1)
-            .fold(0.0, f64::max),
-    };
-    let clock = match args.clock {
-        ClockMode::Realtime => MachineClock::Realtime,
-        ClockMode::Lockstep => MachineClock::Lockstep,
-    };
-    Ok(Supervisor::new(config, machine)
-        .with_context(|| format!("{}", path.display()))?
-        .with_clock(clock))
+    exc_bus::logging::run_main(|| run(&Args::parse()))
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
-    let mut supervisor = load(args).context("cannot build the supervisor")?;
-    let critical = supervisor.config().critical.clone();
+    let lockstep = RunClock::start(args.clock)?.is_lockstep();
+    let mut sup = Supervision::load(&args.config, args.mode.as_deref(), lockstep)
+        .context("cannot build the supervisor")?;
     let bus = Bus::open("supervisor")?;
     let heartbeats = bus.subscriber(&channels::HEARTBEAT)?;
     let states = bus.subscriber(&channels::MACHINE_STATE)?;
@@ -86,188 +47,53 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let plans = bus.subscriber(&channels::NOMINAL_PLAN)?;
     let mut leases = bus.publisher(&channels::ENABLE_LEASE)?;
     let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
-
-    let clock = RealtimeClock;
-    exc_bus::realtime::request(args.clock == ClockMode::Realtime).map_err(anyhow::Error::msg)?;
-    let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
-    let on_heartbeat = process.on_data(&heartbeats)?;
-    let on_state = process.on_data(&states)?;
-    let on_estimate = process.on_data(&estimates)?;
-    let on_request = process.on_data(&requests)?;
-    let on_plan = process.on_data(&plans)?;
-    // The planner's reason while it has no plan (the machine holds): reported in the status.
-    let mut waiting_for = Name::EMPTY;
-    let node_check = process.every(NODE_CHECK)?;
-    // The pid each critical process last reported in its heartbeat.
-    let mut pids: Vec<Option<u32>> = vec![None; critical.len()];
-    let mut ticks = 0u64;
-    let mut last_state = SupervisorState::Starting;
-    let mut failure = None;
-    tracing::info!(critical = ?critical, "supervising");
-    process.run(|wake| {
-        let result = (|| -> anyhow::Result<()> {
-            let now = monotonic_ns();
-            supervisor.on_wake(now);
-            if wake.is(&on_heartbeat) {
-                while let Some(h) = heartbeats.receive()? {
-                    if let Some(i) = critical.iter().position(|c| c == h.header.source.as_str()) {
-                        pids[i] = Some(h.pid);
-                    }
-                    supervisor.on_heartbeat(&h, now);
-                }
+    let process = ProcessLoop::new(&bus, &RealtimeClock)?.with_period(Duration::from_millis(1))?;
+    let deaths = DeathWatch::new()?;
+    let (on_heartbeat, on_death) = (process.on_data(&heartbeats)?, process.on_death(&deaths)?);
+    let (on_state, on_estimate) = (process.on_data(&states)?, process.on_data(&estimates)?);
+    let (on_request, on_plan) = (process.on_data(&requests)?, process.on_data(&plans)?);
+    process.try_run(|wake| -> anyhow::Result<Flow> {
+        let now = monotonic_ns();
+        sup.on_wake(now);
+        while wake.is(&on_heartbeat)
+            && let Some(h) = heartbeats.receive()?
+        {
+            if let Some((index, pid)) = sup.on_heartbeat(&h, now) {
+                deaths.watch(index, pid)?;
             }
-            // In lockstep both queues are read on either wake-up (states first: a step's
-            // state is always in before its estimate), then a lease covering the newest
-            // step judged whole goes to the driver, which waits for it.
-            let lockstep = args.clock == ClockMode::Lockstep;
-            let machine_data = wake.is(&on_state) || wake.is(&on_estimate);
-            if wake.is(&on_state) || (lockstep && machine_data) {
-                while let Some(s) = states.receive()? {
-                    supervisor.on_state(&s, now);
-                }
-            }
-            if wake.is(&on_estimate) || (lockstep && machine_data) {
-                while let Some(e) = estimates.receive()? {
-                    supervisor.on_estimate(&e, now);
-                }
-            }
-            if lockstep && machine_data {
-                let lease = supervisor.tick(now).lease;
-                leases.publish(lease, lease.header.stamp_ns)?;
-            }
-            if wake.is(&on_request) {
-                while let Some(r) = requests.receive()? {
-                    let who = r.header.source.as_str();
-                    match r.action {
-                        // Only a halt is reset: a running set is left alone.
-                        SupervisorAction::Reset
-                            if supervisor.status().state == SupervisorState::Halted =>
-                        {
-                            let was = supervisor.status().halt_reason;
-                            // Who asked, by pid and executable, is in the log either way.
-                            let exe = executable(r.pid);
-                            match supervisor.reset(now) {
-                                Ok(()) => tracing::warn!(
-                                    by = who,
-                                    pid = r.pid,
-                                    exe = %exe,
-                                    cleared = ?was,
-                                    "reset"
-                                ),
-                                Err(why) => tracing::warn!(
-                                    by = who,
-                                    pid = r.pid,
-                                    exe = %exe,
-                                    "reset refused: {why}"
-                                ),
-                            }
-                        }
-                        SupervisorAction::Reset => {}
-                        SupervisorAction::Stop => {
-                            let detail = format!("{who}: {}", r.detail.as_str());
-                            supervisor.request_stop(&detail, now);
-                        }
-                        SupervisorAction::None => {}
-                    }
-                }
-            }
-            if wake.is(&on_plan) {
-                while let Some(p) = plans.receive()? {
-                    let why = if p.valid {
-                        Name::EMPTY
-                    } else {
-                        Name::new(&format!("no plan: {}", p.invalid_reason.as_str()))
-                    };
-                    if why != waiting_for {
-                        if p.valid {
-                            tracing::info!(cycle = p.cycle, "the planner has a plan");
-                        } else {
-                            tracing::warn!(
-                                cycle = p.cycle,
-                                reason = p.invalid_reason.as_str(),
-                                "the machine waits: the planner has no plan"
-                            );
-                        }
-                        waiting_for = why;
-                    }
-                }
-            }
-            if wake.is(&node_check) {
-                // A critical process whose pid is gone has died, whatever its node left
-                // behind (node names are machine-wide; pids are not shared between sets).
-                for (name, pid) in critical.iter().zip(pids.iter_mut()) {
-                    if let Some(p) = *pid
-                        && !alive(p)
-                    {
-                        supervisor.on_process_dead(name, now);
-                        *pid = None;
-                    }
-                }
-            }
-            if wake.is_tick() {
-                let mut out = supervisor.tick(now);
-                out.status.waiting_for = waiting_for;
-                // Stamped on the lease's clock (machine time in lockstep).
-                leases.publish(out.lease, out.lease.header.stamp_ns)?;
-                ticks += 1;
-                if out.status.state != last_state || ticks.is_multiple_of(10) {
-                    if out.status.state == SupervisorState::Halted && last_state != out.status.state
-                    {
-                        tracing::warn!(
-                            reason = ?out.status.halt_reason,
-                            detail = out.status.halt_detail.as_str(),
-                            "halted"
-                        );
-                    } else if out.status.state != last_state {
-                        tracing::info!(state = ?out.status.state, "supervisor state");
-                    }
-                    last_state = out.status.state;
-                    statuses.publish(out.status, now)?;
-                }
-            }
-            Ok(())
-        })();
-        Flow::stop_on_error(result, &mut failure)
+        }
+        if wake.is(&on_death) {
+            sup.on_deaths(&deaths.dead(), now);
+        }
+        // Lockstep: both queues on either wake-up (a step's state is in before its
+        // estimate), then the lease covering the newest step judged whole.
+        let data = wake.is(&on_state) || wake.is(&on_estimate);
+        if wake.is(&on_state) || sup.lockstep() && data {
+            states.drain(|s| sup.on_state(&s, now))?;
+        }
+        if wake.is(&on_estimate) || sup.lockstep() && data {
+            estimates.drain(|e| sup.on_estimate(&e, now))?;
+        }
+        if data && let Some(lease) = sup.lease_after_data(now) {
+            leases.publish(lease, lease.header.stamp_ns)?;
+        }
+        if wake.is(&on_request) {
+            requests.drain(|r| sup.on_request(&r, now, exc_bus::executable))?;
+        }
+        if wake.is(&on_plan) {
+            plans.drain(|p| sup.on_plan(&p))?;
+        }
+        if wake.is_tick() {
+            let (lease, status) = sup.tick(now);
+            leases.publish(lease, lease.header.stamp_ns)?;
+            status.map(|s| statuses.publish(s, now)).transpose()?;
+        }
+        Ok(Flow::Continue)
     })?;
+    // Late wakes: past the state deadline, within the overrun.
     tracing::info!(
-        late_wakes = supervisor.late_wakes(),
-        "supervisor stopped (late wakes: past the state deadline, within the overrun)"
+        late_wakes = sup.supervisor().late_wakes(),
+        "supervisor stopped"
     );
-    match failure {
-        Some(error) => Err(error),
-        None => Ok(()),
-    }
-}
-
-/// Whether a process with `pid` exists and is not a zombie (killed, not yet reaped by its
-/// parent: signal 0 still reaches it, /proc shows state `Z`).
-fn alive(pid: u32) -> bool {
-    let Ok(raw) = libc::pid_t::try_from(pid) else {
-        return false;
-    };
-    // SAFETY: kill with signal 0 only checks that the process exists and may be signalled.
-    let result = unsafe { libc::kill(raw, 0) };
-    let exists = result == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM);
-    if !exists {
-        return false;
-    }
-    // /proc/PID/stat: "pid (comm) S ..."; comm may hold spaces and parentheses.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().next())
-            .is_none_or(|state| state != "Z" && state != "X"),
-        Err(_) => false,
-    }
-}
-
-/// The executable of `pid` (for the log of who reset the machine), or why it is unknown.
-fn executable(pid: u32) -> String {
-    if pid == 0 {
-        return "(no pid given)".into();
-    }
-    std::fs::read_link(format!("/proc/{pid}/exe")).map_or_else(
-        |e| format!("(unknown: {e})"),
-        |path| path.display().to_string(),
-    )
+    Ok(())
 }

@@ -21,6 +21,24 @@ pub trait AnySubscriber {
     fn lost(&self) -> u64;
 }
 
+/// Hands every waiting sample of every subscriber to `f` with its channel; the first
+/// error of `f` stops the draining and is returned.
+pub fn drain_all<E: From<BusError>>(
+    subscribers: &[Box<dyn AnySubscriber>],
+    mut f: impl FnMut(&'static ChannelInfo, Sample<'_>) -> Result<(), E>,
+) -> Result<(), E> {
+    for subscriber in subscribers {
+        let (info, mut result) = (subscriber.info(), Ok(()));
+        subscriber.drain(&mut |sample| {
+            if result.is_ok() {
+                result = f(info, sample);
+            }
+        })?;
+        result?;
+    }
+    Ok(())
+}
+
 struct Typed<T: Message> {
     info: &'static ChannelInfo,
     subscriber: Subscriber<T>,
@@ -95,6 +113,24 @@ impl Bus {
                 subscriber: self.subscriber_by_name::<T>(info.name, info.rate_hz, replay)?,
             }) as Box<dyn AnySubscriber>),
             cloud => Ok(Box::new(Clouds { info, subscriber: self.cloud_subscriber(replay)? })))
+    }
+
+    /// Adds to `subscribers` one for every contract channel that exists now and is not yet
+    /// followed (with `replay`); returns the channels added.
+    pub fn follow_new_channels(
+        &self,
+        subscribers: &mut Vec<Box<dyn AnySubscriber>>,
+        replay: Replay,
+    ) -> Result<Vec<&'static ChannelInfo>, BusError> {
+        let mut added = Vec::new();
+        for info in self.live_channels()? {
+            if subscribers.iter().any(|s| std::ptr::eq(s.info(), info)) {
+                continue;
+            }
+            subscribers.push(self.any_subscriber(info, replay)?);
+            added.push(info);
+        }
+        Ok(added)
     }
 
     /// The channels of the contract that have a service under this bus's prefix now.

@@ -47,6 +47,58 @@ impl Clock for LockstepClock {
     }
 }
 
+/// A process's clock for the run's [`ClockMode`]: CLOCK_MONOTONIC in realtime, the
+/// simulator's steps in lockstep. What every process main picks from its `--clock`.
+#[derive(Debug, Default)]
+pub struct RunClock {
+    mode: ClockMode,
+    lockstep: LockstepClock,
+}
+
+impl RunClock {
+    /// The clock of `mode`, at time zero in lockstep.
+    pub fn new(mode: ClockMode) -> Self {
+        Self {
+            mode,
+            lockstep: LockstepClock::new(),
+        }
+    }
+
+    /// The clock of `mode` for this process, which asks for real-time scheduling on the
+    /// realtime clock ([`crate::realtime::request`]); a bad scheduling setting is an error.
+    pub fn start(mode: ClockMode) -> Result<Self, crate::BusError> {
+        crate::realtime::request(mode == ClockMode::Realtime)
+            .map_err(crate::BusError::Scheduling)?;
+        Ok(Self::new(mode))
+    }
+
+    /// True in lockstep.
+    pub fn is_lockstep(&self) -> bool {
+        self.mode == ClockMode::Lockstep
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> ClockMode {
+        self.mode
+    }
+
+    /// In lockstep, moves machine time to `stamp_ns` (never back); nothing in realtime.
+    pub fn advance_to(&self, stamp_ns: u64) {
+        if self.is_lockstep() {
+            self.lockstep.advance_to(stamp_ns);
+        }
+    }
+}
+
+impl Clock for RunClock {
+    fn now_ns(&self) -> u64 {
+        match self.mode {
+            ClockMode::Realtime => monotonic_ns(),
+            ClockMode::Lockstep => self.lockstep.now_ns(),
+        }
+    }
+}
+
 /// Which clock a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ClockMode {
@@ -133,5 +185,22 @@ mod tests {
         assert_eq!("lockstep".parse::<ClockMode>(), Ok(ClockMode::Lockstep));
         let error = "fast".parse::<ClockMode>().unwrap_err();
         assert!(error.contains("\"fast\""), "{error}");
+    }
+}
+
+#[cfg(test)]
+mod run_clock_tests {
+    use super::*;
+
+    #[test]
+    fn a_run_clock_follows_its_mode() {
+        let lockstep = RunClock::new(ClockMode::Lockstep);
+        lockstep.advance_to(5_000);
+        lockstep.advance_to(4_000);
+        assert_eq!(lockstep.now_ns(), 5_000);
+        let realtime = RunClock::new(ClockMode::Realtime);
+        realtime.advance_to(5_000);
+        assert!(realtime.now_ns() > 5_000, "CLOCK_MONOTONIC, not the stamp");
+        assert!(!realtime.is_lockstep() && lockstep.is_lockstep());
     }
 }

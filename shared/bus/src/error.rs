@@ -78,6 +78,9 @@ pub enum BusError {
         /// iceoryx2's reason.
         detail: String,
     },
+    /// The real-time scheduling setting cannot be used.
+    #[error("{0}")]
+    Scheduling(String),
     /// The signal handler could not be installed.
     #[error("cannot install the SIGINT/SIGTERM handler: {0}")]
     Signal(String),

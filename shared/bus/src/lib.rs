@@ -12,6 +12,7 @@
 //!   heartbeat and stops on SIGINT/SIGTERM. No busy polling. Its cycle period runs on a
 //!   kernel timer ([`PeriodicTimer`]), because iceoryx2 intervals have millisecond
 //!   resolution.
+//! * [`DeathWatch`] — critical processes' deaths as a WaitSet event (pidfd).
 //! * [`Clock`] — `realtime` (CLOCK_MONOTONIC, shared by every process on the machine) or
 //!   `lockstep` (time is what the simulator's step says it is). Components never read a
 //!   clock; processes pass them stamps.
@@ -39,6 +40,7 @@
 
 mod any;
 mod clock;
+mod death;
 mod error;
 pub mod logging;
 mod node;
@@ -48,8 +50,11 @@ mod run;
 pub mod shutdown;
 mod timer;
 
-pub use any::{AnySubscriber, LiveService};
-pub use clock::{Clock, ClockMode, LockstepClock, RealtimeClock, monotonic_ns, sleep_until_ns};
+pub use any::{AnySubscriber, LiveService, drain_all};
+pub use clock::{
+    Clock, ClockMode, LockstepClock, RealtimeClock, RunClock, monotonic_ns, sleep_until_ns,
+};
+pub use death::{DeathWatch, executable};
 pub use error::BusError;
 pub use node::{Bus, PROCESS_NAME_ENV, Replay};
 pub use pubsub::{CloudPublisher, CloudSubscriber, Publisher, SeqTracker, Subscriber};

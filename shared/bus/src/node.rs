@@ -181,6 +181,16 @@ impl Bus {
         self.subscriber_by_name(channel.name, channel.rate_hz, Replay::None)
     }
 
+    /// A subscriber on `channel` that first gets what was published before it connected,
+    /// as `replay` says (a late or restarted process gets the current plan).
+    pub fn subscriber_replayed<T: Message>(
+        &self,
+        channel: &Channel<T>,
+        replay: Replay,
+    ) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_by_name(channel.name, channel.rate_hz, replay)
+    }
+
     /// A subscriber on a channel given by name and rate (for tools that discover channels).
     pub fn subscriber_by_name<T: Message>(
         &self,

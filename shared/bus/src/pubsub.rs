@@ -106,6 +106,14 @@ impl<T: Message> Publisher<T> {
         })
     }
 
+    /// Publishes `message` if there is one.
+    pub fn publish_some(&mut self, message: Option<T>, stamp_ns: u64) -> Result<(), BusError> {
+        if let Some(message) = message {
+            self.publish(message, stamp_ns)?;
+        }
+        Ok(())
+    }
+
     /// Sends `message` stamped with `stamp_ns` and wakes the subscribers. Returns its `seq`.
     pub fn publish(&mut self, mut message: T, stamp_ns: u64) -> Result<u64, BusError> {
         let seq = self.next_seq;
@@ -240,6 +248,22 @@ impl<T: Message> Subscriber<T> {
             newest = Some(message);
         }
         Ok(newest)
+    }
+
+    /// Hands every waiting message to `f`; returns how many there were.
+    pub fn drain(&self, mut f: impl FnMut(T)) -> Result<u64, BusError> {
+        let mut n = 0;
+        while let Some(message) = self.receive()? {
+            f(message);
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// [`Subscriber::receive`] if `every` (lockstep: every step is answered), else
+    /// [`Subscriber::latest`] (realtime: a backlog is past; only its newest counts).
+    pub fn take(&self, every: bool) -> Result<Option<T>, BusError> {
+        if every { self.receive() } else { self.latest() }
     }
 
     /// Messages lost to overflow or publisher gaps, counted from `seq`.

@@ -9,7 +9,7 @@ use exc_messages::channels;
 use exc_messages::{Heartbeat, Message, ProcessState};
 
 use crate::pubsub::{CloudSubscriber, Publisher, Subscriber};
-use crate::{Bus, BusError, Clock, PeriodicTimer, shutdown};
+use crate::{Bus, BusError, Clock, DeathWatch, PeriodicTimer, shutdown};
 
 /// How often every process publishes its heartbeat.
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
@@ -165,6 +165,15 @@ impl<'a> ProcessLoop<'a> {
         Ok(Trigger { guard })
     }
 
+    /// Wakes the loop when a process that `watch` watches dies ([`DeathWatch::dead`]).
+    pub fn on_death<'s>(&'s self, watch: &'s DeathWatch) -> Result<Trigger<'s, 's>, BusError> {
+        let guard = self
+            .waitset
+            .attach_notification(watch)
+            .map_err(Self::attach_error)?;
+        Ok(Trigger { guard })
+    }
+
     /// Wakes on data, and also when no data arrived for `deadline` (see
     /// [`Wake::missed_deadline`]).
     pub fn on_data_within<'s, T: Message>(
@@ -248,6 +257,26 @@ impl<'a> ProcessLoop<'a> {
             tick.last.set(Some(now));
         }
         self.stats.set(stats);
+    }
+
+    /// [`Self::run`] for a callback that can fail: the first error stops the loop and is
+    /// returned (after the loop's last heartbeat).
+    pub fn try_run<E: From<BusError>>(
+        &self,
+        mut on_wake: impl FnMut(&Wake) -> Result<Flow, E>,
+    ) -> Result<LoopStats, E> {
+        let mut failure = None;
+        let stats = self.run(|wake| match on_wake(wake) {
+            Ok(flow) => flow,
+            Err(error) => {
+                failure = Some(error);
+                Flow::Stop
+            }
+        })?;
+        match failure {
+            Some(error) => Err(error),
+            None => Ok(stats),
+        }
     }
 
     /// Runs until a stop request or [`Flow::Stop`]; calls `on_wake` once per cause.

@@ -16,6 +16,9 @@
 //!
 //! * [`ActuatorWriter`] builds every `ActuatorCommand` frame: it follows the controller's
 //!   references only under a valid enable lease (DESIGN §10), else writes stop frames.
+//! * [`DriverGate`] is the sensor driver's logic whole: frames to states (deduplicating
+//!   lockstep steps), leases and commands to actuator frames, stop frames on halts,
+//!   silence and late leases; [`DriverConfig`] builds it from `sensor-driver.toml`.
 //! * [`source`]: the [`FrameSource`] trait and its backends, [`CandumpReplay`] (candump
 //!   logs, parsed with the `socketcan` crate) and [`SocketCanSource`] (a Linux SocketCAN
 //!   interface).
@@ -54,6 +57,7 @@ pub mod crc;
 mod dbc;
 mod error;
 pub mod excavator;
+pub mod gate;
 mod signal;
 pub mod source;
 pub mod state;
@@ -67,10 +71,11 @@ pub use dbc::{
     CHECKSUM_SIGNAL, COUNTER_SIGNAL, Dbc, Decoded, MAX_SIGNALS, Message, MessageHandle, MessageKey,
 };
 pub use error::{CanError, DbcError};
+pub use gate::{DriverConfig, DriverConfigError, DriverGate, GateStats, Send};
 pub use signal::{ByteOrder, Signal};
 pub use source::{
-    Batch, CandumpReplay, FrameSource, ReplayConfig, ReplayStats, SocketCanSource, SocketStats,
-    SourceError,
+    Batch, CandumpReplay, FrameBackend, FrameSource, Polled, ReplayConfig, ReplayStats,
+    SocketCanSource, SocketStats, SourceError,
 };
 pub use state::{
     ErrorWindowConfig, MessageClassConfig, RangeLimits, STATE_SOURCE, StateDecoder,

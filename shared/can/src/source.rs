@@ -51,7 +51,7 @@ use socketcan::{
     CanAnyFrame, CanDataFrame, CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, StandardId,
 };
 
-use exc_messages::CanFrame;
+use exc_messages::{CanFrame, CanFrameBatch};
 
 /// What one [`FrameSource::next_batch`] call gave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -132,6 +132,9 @@ pub enum SourceError {
         /// Error frames skipped.
         skipped_error: u64,
     },
+    /// A `--source` that is none of `sim`, `candump:FILE`, `socketcan:IFACE`.
+    #[error("--source {0}: expected sim, candump:FILE or socketcan:IFACE")]
+    Spec(String),
     /// A replay configuration value is unusable.
     #[error("replay config: {key} = {value}: {detail}")]
     Config {
@@ -1039,5 +1042,114 @@ mod tests {
                 }
             }
         }
+    }
+}
+
+/// Where the sensor driver's frames come from and its actuator frames go: the
+/// simulator's shared-memory CAN channel (the process moves those), a candump log
+/// replayed at 1 kHz (nothing to command), or a SocketCAN interface.
+pub struct FrameBackend {
+    kind: Backend,
+    frames: Vec<CanFrame>,
+    dropped: u64,
+}
+
+enum Backend {
+    Sim,
+    Replay(Box<CandumpReplay<BufReader<File>>>),
+    Socket(SocketCanSource),
+}
+
+/// What one [`FrameBackend::poll`] gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+// Returned by value once per tick: a box would allocate at 1 kHz.
+#[allow(clippy::large_enum_variant)]
+pub enum Polled {
+    /// The simulator's channel: its frames arrive on the bus, not here.
+    Sim,
+    /// The frames available now, as one step.
+    Batch(CanFrameBatch),
+    /// The replay is over.
+    Ended,
+}
+
+impl FrameBackend {
+    /// Opens `sim`, `candump:FILE` or `socketcan:IFACE`.
+    pub fn open(spec: &str) -> Result<Self, SourceError> {
+        let kind = match spec.split_once(':') {
+            None if spec == "sim" => Backend::Sim,
+            Some(("candump", path)) if !path.is_empty() => Backend::Replay(Box::new(
+                CandumpReplay::open(path, ReplayConfig::default())?,
+            )),
+            Some(("socketcan", iface)) if !iface.is_empty() => {
+                Backend::Socket(SocketCanSource::open(iface)?)
+            }
+            _ => return Err(SourceError::Spec(spec.to_owned())),
+        };
+        Ok(Self {
+            kind,
+            frames: Vec::new(),
+            dropped: 0,
+        })
+    }
+
+    /// True for the simulator's channel.
+    pub fn is_sim(&self) -> bool {
+        matches!(self.kind, Backend::Sim)
+    }
+
+    /// The frames available now as one step stamped `stamp_ns` (frames beyond a batch's
+    /// capacity are dropped and counted, [`Self::dropped`]).
+    pub fn poll(&mut self, stamp_ns: u64) -> Result<Polled, SourceError> {
+        let source: &mut dyn FrameSource = match &mut self.kind {
+            Backend::Sim => return Ok(Polled::Sim),
+            Backend::Replay(replay) => replay.as_mut(),
+            Backend::Socket(socket) => socket,
+        };
+        if source.next_batch(&mut self.frames)? == Batch::Ended {
+            return Ok(Polled::Ended);
+        }
+        let (batch, dropped) = CanFrameBatch::of("can", stamp_ns, &self.frames);
+        self.dropped += dropped as u64;
+        Ok(Polled::Batch(batch))
+    }
+
+    /// Frames dropped because a step held more than a batch does.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Sends an actuator frame to the hardware; false for the simulator's channel (the
+    /// caller publishes it there). A replay has no machine to command: dropped.
+    pub fn send(&mut self, frame: &CanFrame) -> Result<bool, SourceError> {
+        match &mut self.kind {
+            Backend::Sim => Ok(false),
+            Backend::Replay(_) => Ok(true),
+            Backend::Socket(socket) => socket.send(frame).map(|()| true),
+        }
+    }
+}
+
+#[cfg(test)]
+mod backend_tests {
+    use super::*;
+
+    #[test]
+    fn a_backend_spec_is_parsed_or_named_in_the_error() {
+        let mut sim = FrameBackend::open("sim").unwrap();
+        assert!(sim.is_sim());
+        assert_eq!(sim.poll(1).unwrap(), Polled::Sim);
+        assert!(!sim.send(&CanFrame::default()).unwrap());
+        for bad in ["", "sim:", "candump:", "socketcan:", "can0", "file:x"] {
+            let error = FrameBackend::open(bad).err().unwrap().to_string();
+            assert!(error.contains(&format!("--source {bad}:")), "{error}");
+        }
+        let error = FrameBackend::open("candump:/nonexistent/x.log")
+            .err()
+            .unwrap();
+        assert!(error.to_string().contains("/nonexistent/x.log"), "{error}");
+        // No SocketCAN in this kernel (or no such interface): the interface is named.
+        let error = FrameBackend::open("socketcan:exc-none0").err().unwrap();
+        assert!(error.to_string().contains("exc-none0"), "{error}");
     }
 }

@@ -6,7 +6,7 @@ use exc_messages::{
     SupervisorState, TipPose, TipWrench,
 };
 use exc_model::{ArmDynamics, ExcavatorModel, JointLimits, Kinematics, MachineParams};
-use exc_modulator::{Modulator, ModulatorOutput, Patterns};
+use exc_modulator::{ForcePattern, Modulator, ModulatorOutput, Patterns};
 use exc_observer::{MomentumObserver, ObserverInput};
 use nalgebra::{Vector2, Vector3};
 
@@ -26,6 +26,39 @@ pub enum ControlMode {
     /// As `Modulated`, with the pattern's medium scale estimated during the first part of
     /// each cut (`modulation.adaptive`) instead of the preset's.
     ModulatedAdaptive,
+}
+
+impl ControlMode {
+    /// Every mode, in the order experiments report them.
+    pub const ALL: [ControlMode; 3] = [Self::Nominal, Self::Modulated, Self::ModulatedAdaptive];
+
+    /// The mode's name on command lines and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Nominal => "nominal",
+            Self::Modulated => "modulated",
+            Self::ModulatedAdaptive => "modulated-adaptive",
+        }
+    }
+}
+
+impl std::fmt::Display for ControlMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ControlMode {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == text)
+            .ok_or_else(|| {
+                format!("mode {text:?}: expected nominal, modulated or modulated-adaptive")
+            })
+    }
 }
 
 /// Everything one step produced.
@@ -229,6 +262,38 @@ impl Controller {
             reflex: StrikeReflex::new(config.reflex),
             patterns,
         })
+    }
+
+    /// The controller the configuration directory `dir` describes (control.toml,
+    /// dmp.toml, excavator.toml and the patterns control.toml names), in `mode`, with
+    /// the pattern scale of the soil preset `soil`. `taught_pattern` follows
+    /// `modulation.taught_pattern` (the taught paths' pattern) instead of the learned
+    /// plans' patterns.
+    pub fn from_config(
+        dir: &std::path::Path,
+        mode: ControlMode,
+        soil: &str,
+        taught_pattern: bool,
+    ) -> Result<Self, ControlError> {
+        let config_error = |file: &str, reason: String| ControlError::Config {
+            origin: dir.join(file).display().to_string(),
+            reason,
+        };
+        let control = ControlConfig::load(&dir.join("control.toml"))?;
+        let dmp = DmpConfig::load(&dir.join("dmp.toml"))
+            .map_err(|e| config_error("dmp.toml", e.to_string()))?;
+        let patterns = if taught_pattern {
+            let path = dir.join(&control.modulation.taught_pattern);
+            Patterns::Single(ForcePattern::load(&path).map_err(|e| {
+                config_error("control.toml", format!("modulation.taught_pattern: {e}"))
+            })?)
+        } else {
+            control.learned_patterns(dir)?
+        };
+        let params = MachineParams::load(dir.join("excavator.toml"))
+            .map_err(|e| config_error("excavator.toml", e.to_string()))?;
+        let scale = control.pattern_scale(soil)?;
+        Self::new(&params, &control, dmp, patterns, scale, mode)
     }
 
     /// Starts a cycle on `plan` from its beginning: once a transfer in progress has poured,
@@ -860,7 +925,7 @@ fn stage_phase(stage: &Stage) -> CyclePhase {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::plan::imitate_plan;
     use exc_messages::Validity;
@@ -869,7 +934,7 @@ mod tests {
 
     const CONTROL: &str = include_str!("../../../config/control.toml");
 
-    fn controller(mode: ControlMode) -> (Controller, NominalPlan) {
+    pub(crate) fn controller(mode: ControlMode) -> (Controller, NominalPlan) {
         let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
         controller_with(mode, &config)
     }
@@ -909,7 +974,7 @@ mod tests {
 
     /// The state of an arm at rest at the start posture, holding itself against gravity
     /// (pressures from the model's holding torque) plus `extra_nm` of external load.
-    fn state_at_rest(seq: u64, extra_nm: [f64; 3]) -> MachineState {
+    pub(crate) fn state_at_rest(seq: u64, extra_nm: [f64; 3]) -> MachineState {
         let params = MachineParams::embedded_default().unwrap();
         let model = ExcavatorModel::new(&params).unwrap();
         let theta = Vector3::new(0.35, -1.4, -0.5);
@@ -938,6 +1003,15 @@ mod tests {
             valid: Validity::ALL,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_mode_is_named_and_parsed_back() {
+        for mode in ControlMode::ALL {
+            assert_eq!(mode.name().parse::<ControlMode>(), Ok(mode));
+        }
+        let error = "adaptive".parse::<ControlMode>().unwrap_err();
+        assert!(error.contains("\"adaptive\"") && error.contains("modulated-adaptive"));
     }
 
     #[test]

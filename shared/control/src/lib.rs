@@ -19,6 +19,7 @@
 
 mod config;
 mod controller;
+mod controller_loop;
 pub mod plan;
 pub mod reflex;
 mod transfer;
@@ -27,6 +28,7 @@ pub use config::{
     ControlConfig, ModulationConfig, PatternSource, ReflexConfig, StateChecks, Tracking,
 };
 pub use controller::{ControlMode, ControlOutput, ControlStats, Controller};
+pub use controller_loop::{ControllerLoop, LoopOutput, STATUS_EVERY};
 pub use exc_messages::CyclePhase;
 pub use transfer::{PoseConfig, TransferConfig};
 

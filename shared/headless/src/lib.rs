@@ -208,6 +208,26 @@ impl CycleSetup {
         };
         plan::imitate_plan(&times, &poses, &self.dmp, slope, header, 0).map_err(config_error)
     }
+
+    /// Writes [`CycleSetup::nominal_plan`] to `path` as the JSON the planner process
+    /// serves with `--taught-plan` (the process does not link the simulator, so the
+    /// scenario's taught path reaches it as a plan file).
+    pub fn write_taught_plan(&self, path: &Path) -> Result<(), HeadlessError> {
+        let json = serde_json::to_string(&self.nominal_plan()?).map_err(config_error)?;
+        std::fs::write(path, json)
+            .map_err(|e| HeadlessError::Config(format!("cannot write {}: {e}", path.display())))
+    }
+
+    /// The planner process's flags for the scenario's feature bias (experiments).
+    pub fn planner_bias_args(&self) -> [String; 4] {
+        let bias = &self.sim.scenario.planner.features_bias;
+        [
+            "--bias-ground-m".into(),
+            bias.max_depth_m.to_string(),
+            "--bias-slope-deg".into(),
+            bias.slope_deg.to_string(),
+        ]
+    }
 }
 
 /// One step as a recorder would log it.

@@ -22,10 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
-/// The normalised cycle (s; thesis §3.2: the experts' mean, rounded).
-pub const NORMALISED_S: f64 = 6.5;
-/// Samples of a normalised path or force profile: every 50 ms over 6.5 s, both ends.
-pub const PROFILE_SAMPLES: usize = 131;
+pub use exc_planning::{NORMALISED_S, PROFILE_SAMPLES};
 /// After ground contact the tip counts as having dug once this far below the ground (m).
 pub const DUG_M: f64 = 0.05;
 /// The weighing height and end of a cycle (m; thesis §3.2).

@@ -10,7 +10,12 @@ pub mod dataset;
 pub mod demo;
 pub mod learned;
 pub mod operator;
-pub mod planner;
+
+/// The learned planner (online planning lives in `exc-planning`; re-exported here for the
+/// offline tools).
+pub mod planner {
+    pub use exc_planning::{FeatureBias, LearnedPlanner};
+}
 
 /// Why a demonstration or a dataset could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -18,6 +23,9 @@ pub enum LearnError {
     /// A setting, a configuration file or an input log (the text names it).
     #[error("{0}")]
     Input(String),
+    /// The model's output makes no plan.
+    #[error("{0}")]
+    Planning(#[from] exc_planning::PlanningError),
     /// The plant failed.
     #[error("plant: {0}")]
     Plant(#[from] exc_plant::PlantError),

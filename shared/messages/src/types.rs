@@ -63,6 +63,26 @@ pub struct CanFrameBatch {
     pub frames: FixedVec<CanFrame, CAN_BATCH_CAPACITY>,
 }
 
+impl CanFrameBatch {
+    /// A batch of `frames` from `source`, stamped `stamp_ns`, and how many frames did not
+    /// fit (the last ones).
+    pub fn of(source: &str, stamp_ns: u64, frames: &[CanFrame]) -> (Self, usize) {
+        let mut batch = Self {
+            header: Header {
+                stamp_ns,
+                source: Name::new(source),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let kept = frames
+            .iter()
+            .take_while(|f| batch.frames.push(**f).is_ok())
+            .count();
+        (batch, frames.len() - kept)
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // Machine state
 

@@ -190,6 +190,45 @@ impl<W: Write + Seek> McapLog<W> {
         self.counts.entry(channel).or_default().dropped = dropped;
     }
 
+    /// Records the subscriber's loss total of `channel`, warning when it grew: messages
+    /// lost before they reached the log. Returns how many were newly lost.
+    pub fn update_dropped(&mut self, channel: &'static str, dropped: u64) -> u64 {
+        let entry = self.counts.entry(channel).or_default();
+        let lost_now = dropped.saturating_sub(entry.dropped);
+        entry.dropped = entry.dropped.max(dropped);
+        if lost_now > 0 {
+            let lost_total = entry.dropped;
+            tracing::warn!(
+                channel,
+                lost_now,
+                lost_total,
+                "recorder fell behind: messages lost before they reached the log"
+            );
+        }
+        lost_now
+    }
+
+    /// The recorder's status: messages and bytes written, per channel what was written
+    /// and lost (as many channels as the status holds).
+    pub fn status(&self) -> exc_messages::RecorderStatus {
+        let mut status = exc_messages::RecorderStatus {
+            messages_written: self.counts.values().map(|c| c.written).sum(),
+            bytes_written: self.bytes_written(),
+            ..Default::default()
+        };
+        for (name, counts) in &self.counts {
+            let entry = exc_messages::ChannelStats {
+                channel: exc_messages::Name::new(name),
+                received: counts.written,
+                dropped: counts.dropped,
+            };
+            if status.channels.push(entry).is_err() {
+                break;
+            }
+        }
+        status
+    }
+
     /// Counts per channel.
     pub fn counts(&self) -> &BTreeMap<&'static str, ChannelCounts> {
         &self.counts

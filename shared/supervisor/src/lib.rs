@@ -13,12 +13,18 @@
 //! dead or silent, stale state, invalid data, joint limits, stop requests — with the
 //! enable lease the sensor driver needs before it forwards any actuator command.
 //!
+//! [`Supervision`] is the supervisor process's logic around it: pids of the critical
+//! processes (their deaths come in as events), the planner's reason while the machine
+//! waits, stop and reset requests, when leases and statuses go out.
+//!
 //! What it is not: the process (which feeds it heartbeats, states and estimates from the
 //! bus and publishes its status and lease), nor the only emergency stop: on a machine the
 //! hardware e-stop stays outside software.
 
+mod supervision;
 mod supervisor;
 
+pub use supervision::{STATUS_EVERY, Supervision, SupervisionError};
 pub use supervisor::{MachineClock, MachineRange, Supervisor, SupervisorConfig, SupervisorOutput};
 
 use exc_messages::{

@@ -18,7 +18,6 @@ use serde_json::json;
 
 use exc_bus::{Bus, ClockMode, ServicePrefix};
 use exc_messages::{HaltReason, SupervisorState, channels};
-use exc_plant::scenario::Scenario;
 
 use crate::InputError;
 use crate::launch;
@@ -100,13 +99,19 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     let mut set = launch::load(&args.config)?;
     let config_dir = PathBuf::from("config");
-    let scenario = Scenario::load(&config_dir.join("scenarios"), &args.scenario, &args.sets)
+    let setup = exc_headless::CycleSetup::load(&config_dir, &args.scenario, &args.sets)
         .map_err(|e| InputError(e.to_string()))?;
+    let scenario = &setup.sim.scenario;
     let clock = match args.clock {
         ClockMode::Realtime => "realtime",
         ClockMode::Lockstep => "lockstep",
     };
     let record = args.record.as_ref().map(|p| p.display().to_string());
+    let plan_dir = tempfile::tempdir().context("cannot make a directory for the taught plan")?;
+    let taught_plan = plan_dir.path().join("taught-plan.json");
+    if args.planner == "taught" {
+        setup.write_taught_plan(&taught_plan)?;
+    }
     set.adapt(|binary, process_args| match binary {
         "exc-sim" => {
             set_flag(process_args, "--clock", clock);
@@ -118,13 +123,17 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             true
         }
         "exc-planner" => {
-            set_flag(process_args, "--scenario", &args.scenario);
-            for set in &args.sets {
-                process_args.push("--set".into());
-                process_args.push(set.clone());
-            }
-            if args.planner == "taught" && !process_args.iter().any(|a| a == "--taught") {
-                process_args.push("--taught".into());
+            // The scenario reaches the planner as flags and a plan file: it does not link
+            // the simulator.
+            let [ground, ground_m, slope, slope_deg] = setup.planner_bias_args();
+            set_flag(process_args, &ground, &ground_m);
+            set_flag(process_args, &slope, &slope_deg);
+            if args.planner == "taught" {
+                set_flag(
+                    process_args,
+                    "--taught-plan",
+                    &taught_plan.display().to_string(),
+                );
             }
             true
         }

@@ -6,7 +6,7 @@ use exc_dmp::DmpConfig;
 use exc_messages::{Header, Name, NominalPlan, TerrainFeatures};
 use exc_policy::{Policy, Surface};
 
-use crate::learned::{input_of_features, plan_of, surface_of};
+use crate::path::{input_of_features, plan_of, surface_of};
 
 /// A documented bias of the features handed to the model (DESIGN §9 wrong-terrain).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
