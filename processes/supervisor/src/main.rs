@@ -48,6 +48,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut leases = bus.publisher(&channels::ENABLE_LEASE)?;
     let mut statuses = bus.publisher(&channels::SUPERVISOR_STATUS)?;
     let process = ProcessLoop::new(&bus, &RealtimeClock)?.with_period(Duration::from_millis(1))?;
+    let process = process.paced_by_machine(lockstep);
     let deaths = DeathWatch::new()?;
     let (on_heartbeat, on_death) = (process.on_data(&heartbeats)?, process.on_death(&deaths)?);
     let (on_state, on_estimate) = (process.on_data(&states)?, process.on_data(&estimates)?);

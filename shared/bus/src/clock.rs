@@ -7,6 +7,12 @@ use std::str::FromStr;
 pub trait Clock {
     /// Current time of the run, in nanoseconds.
     fn now_ns(&self) -> u64;
+
+    /// True if this is machine time (lockstep): the machine waits for the processes, so
+    /// wall-clock lateness is no miss ([`crate::ProcessLoop`] counts none).
+    fn is_machine_time(&self) -> bool {
+        false
+    }
 }
 
 /// Wall-clock time: CLOCK_MONOTONIC, which every process on the machine shares, so stamps
@@ -44,6 +50,10 @@ impl LockstepClock {
 impl Clock for LockstepClock {
     fn now_ns(&self) -> u64 {
         self.now_ns.get()
+    }
+
+    fn is_machine_time(&self) -> bool {
+        true
     }
 }
 
@@ -96,6 +106,10 @@ impl Clock for RunClock {
             ClockMode::Realtime => monotonic_ns(),
             ClockMode::Lockstep => self.lockstep.now_ns(),
         }
+    }
+
+    fn is_machine_time(&self) -> bool {
+        self.is_lockstep()
     }
 }
 

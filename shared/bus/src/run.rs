@@ -1,6 +1,7 @@
 //! The process loop: sleep in a WaitSet until data, a deadline or an interval wakes us.
 
 use std::cell::{Cell, RefCell};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
@@ -52,12 +53,27 @@ pub struct LoopStats {
     pub deadline_misses: u64,
     /// Wake-ups handled (any cause).
     pub wakeups: u64,
+    /// The worst lateness behind the overruns and misses (ns): a tick's delay past its
+    /// schedule, or the longest silence of an input that missed its deadline.
+    pub worst_late_ns: u64,
 }
 
 /// Something attached to the loop: data on a subscriber (optionally with a deadline) or an
 /// interval. Compare a [`Wake`] against it with [`Wake::is`].
 pub struct Trigger<'w, 'a> {
     guard: WaitSetGuard<'w, 'a, ipc::Service>,
+    /// For data with a deadline: what the loop knows of its input.
+    input: Option<Rc<InputWatch>>,
+}
+
+/// A deadline input's state, shared by its [`Trigger`] (which sees the data, in
+/// [`Wake::is`]) and the loop (which sees the misses).
+struct InputWatch {
+    deadline: Duration,
+    /// Data arrived once: misses before the first data are the input not started yet.
+    seen: Cell<bool>,
+    /// When the current silence began (the last data), while misses run.
+    silent_since: Cell<Option<Instant>>,
 }
 
 /// Why the loop woke up; passed to the callback once per cause.
@@ -69,9 +85,15 @@ pub struct Wake {
 impl Wake {
     /// True if `trigger` caused this wake-up (data or interval).
     pub fn is(&self, trigger: &Trigger<'_, '_>) -> bool {
-        self.id
+        let hit = self
+            .id
             .as_ref()
-            .is_some_and(|id| id.has_event_from(&trigger.guard))
+            .is_some_and(|id| id.has_event_from(&trigger.guard));
+        if hit && let Some(input) = &trigger.input {
+            input.seen.set(true);
+            input.silent_since.set(None);
+        }
+        hit
     }
 
     /// True if `trigger`'s deadline passed without data.
@@ -90,7 +112,6 @@ impl Wake {
 struct Tick {
     id: WaitSetAttachmentId<ipc::Service>,
     period: Duration,
-    last: Cell<Option<Instant>>,
 }
 
 /// A process's main loop (DESIGN §2: no busy polling; processes sleep in a WaitSet).
@@ -103,9 +124,13 @@ pub struct ProcessLoop<'a> {
     heartbeat: RefCell<Publisher<Heartbeat>>,
     clock: &'a dyn Clock,
     ticks: RefCell<Vec<Tick>>,
-    deadlines: RefCell<Vec<WaitSetAttachmentId<ipc::Service>>>,
+    /// Deadline attachments and what is known of their input.
+    deadlines: RefCell<Vec<(WaitSetAttachmentId<ipc::Service>, Rc<InputWatch>)>>,
     stats: Cell<LoopStats>,
     cycle: Option<PeriodicTimer>,
+    /// Lockstep: wall-clock lateness means nothing (machine time waits), so none is
+    /// counted.
+    machine_paced: bool,
 }
 
 impl<'a> ProcessLoop<'a> {
@@ -124,6 +149,7 @@ impl<'a> ProcessLoop<'a> {
             deadlines: RefCell::new(Vec::new()),
             stats: Cell::new(LoopStats::default()),
             cycle: None,
+            machine_paced: clock.is_machine_time(),
         };
         process.beat(ProcessState::Starting);
         Ok(process)
@@ -135,6 +161,15 @@ impl<'a> ProcessLoop<'a> {
     pub fn with_period(mut self, period: Duration) -> Result<Self, BusError> {
         self.cycle = Some(PeriodicTimer::new(period)?);
         Ok(self)
+    }
+
+    /// For a process of a lockstep set (`paced` true; implied by a machine-time clock):
+    /// the machine waits for the loop, so ticks and deadlines that pass on the wall clock
+    /// are not counted as overruns or misses (they are the pace of the processes, not a
+    /// machine moving unobserved).
+    pub fn paced_by_machine(mut self, paced: bool) -> Self {
+        self.machine_paced = paced;
+        self
     }
 
     fn attach_error(e: impl std::fmt::Debug) -> BusError {
@@ -150,7 +185,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard })
+        Ok(Trigger { guard, input: None })
     }
 
     /// Wakes the loop whenever a point cloud arrives.
@@ -162,7 +197,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard })
+        Ok(Trigger { guard, input: None })
     }
 
     /// Wakes the loop when a process that `watch` watches dies ([`DeathWatch::dead`]).
@@ -171,7 +206,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(watch)
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard })
+        Ok(Trigger { guard, input: None })
     }
 
     /// Wakes on data, and also when no data arrived for `deadline` (see
@@ -185,15 +220,23 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_deadline(subscriber.listener(), deadline)
             .map_err(Self::attach_error)?;
-        self.deadlines
-            .borrow_mut()
-            .push(WaitSetAttachmentId::from_guard(&guard));
-        Ok(Trigger { guard })
+        let input = Rc::new(InputWatch {
+            deadline,
+            seen: Cell::new(false),
+            silent_since: Cell::new(None),
+        });
+        let id = WaitSetAttachmentId::from_guard(&guard);
+        self.deadlines.borrow_mut().push((id, input.clone()));
+        Ok(Trigger {
+            guard,
+            input: Some(input),
+        })
     }
 
     /// Wakes the loop every `period`, for slow housekeeping (flushing, discovery). iceoryx2
     /// rounds these waits up to whole milliseconds, so use [`ProcessLoop::with_period`]
-    /// for a cycle of a few milliseconds or less. Late ticks are counted as overruns.
+    /// for a cycle of a few milliseconds or less. Housekeeping has no deadline: a late
+    /// tick is not an overrun (the cycle's are).
     pub fn every(&self, period: Duration) -> Result<Trigger<'_, 'static>, BusError> {
         let guard = self
             .waitset
@@ -202,9 +245,8 @@ impl<'a> ProcessLoop<'a> {
         self.ticks.borrow_mut().push(Tick {
             id: WaitSetAttachmentId::from_guard(&guard),
             period,
-            last: Cell::new(None),
         });
-        Ok(Trigger { guard })
+        Ok(Trigger { guard, input: None })
     }
 
     /// Counters so far.
@@ -228,6 +270,7 @@ impl<'a> ProcessLoop<'a> {
             loop_overruns: stats.overruns,
             deadline_misses: stats.deadline_misses,
             period_ns,
+            worst_late_ns: stats.worst_late_ns,
             ..Default::default()
         };
         if let Err(error) = self
@@ -242,19 +285,24 @@ impl<'a> ProcessLoop<'a> {
     fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant) {
         let mut stats = self.stats.get();
         stats.wakeups += 1;
-        if self.deadlines.borrow().contains(id) {
-            stats.deadline_misses += 1;
-        }
-        for tick in self.ticks.borrow().iter().filter(|tick| tick.id == *id) {
-            stats.ticks += 1;
-            if let Some(last) = tick.last.get() {
-                // A gap of n periods means n - 1 ticks never ran on time.
-                let periods = now.duration_since(last).as_secs_f64() / tick.period.as_secs_f64();
-                if periods >= 1.5 {
-                    stats.overruns += (periods.round() as u64).saturating_sub(1);
-                }
+        let counted = !self.machine_paced;
+        // Only a missed deadline has the deadline attachment's own id (data on it comes as
+        // a notification, seen by `Wake::is`). Misses before the input's first data are
+        // the input not started yet; while no data comes, a miss fires every deadline.
+        for (_, input) in self.deadlines.borrow().iter().filter(|(d, _)| d == id) {
+            if !input.seen.get() || !counted {
+                continue;
             }
-            tick.last.set(Some(now));
+            stats.deadline_misses += 1;
+            let started = now.checked_sub(input.deadline).unwrap_or(now);
+            let since = input.silent_since.get().unwrap_or(started);
+            input.silent_since.set(Some(since));
+            let silence = now.duration_since(since).as_nanos() as u64;
+            stats.worst_late_ns = stats.worst_late_ns.max(silence);
+        }
+        // Housekeeping intervals (`every`) have no deadline: a late one is no overrun.
+        if self.ticks.borrow().iter().any(|tick| tick.id == *id) {
+            stats.ticks += 1;
         }
         self.stats.set(stats);
     }
@@ -313,7 +361,12 @@ impl<'a> ProcessLoop<'a> {
                                 let mut stats = self.stats.get();
                                 stats.wakeups += 1;
                                 stats.ticks += 1;
-                                stats.overruns += periods - 1;
+                                if !self.machine_paced && periods > 1 {
+                                    stats.overruns += periods - 1;
+                                    // At least this late: the periods that passed unseen.
+                                    let late = (periods - 1) * timer.period().as_nanos() as u64;
+                                    stats.worst_late_ns = stats.worst_late_ns.max(late);
+                                }
                                 self.stats.set(stats);
                                 Wake { id: None }
                             }

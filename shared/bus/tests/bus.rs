@@ -7,7 +7,7 @@
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-use exc_bus::{Bus, Flow, LockstepClock, ProcessLoop, Replay, ServicePrefix};
+use exc_bus::{Bus, Flow, LockstepClock, ProcessLoop, RealtimeClock, Replay, ServicePrefix};
 use exc_messages::channels::{self, Channel};
 use exc_messages::{
     Heartbeat, LidarPoint, MachineState, Message, PointCloudHeader, ProcessState, Validity,
@@ -125,14 +125,19 @@ fn overflow_is_counted_never_silent() {
     assert_eq!(subscriber.received(), 17);
 }
 
-#[test]
-fn loop_wakes_on_data_and_reports_missed_deadlines() {
-    let (a, b) = pair("loop");
-    let clock = LockstepClock::new();
+/// Publishes for `publish_ms`, then goes silent, on a loop with a 30 ms input deadline
+/// and a 5 ms housekeeping tick, for `run_ms`; returns (received, missed events seen by
+/// the callback, housekeeping ticks, the loop's stats).
+fn silent_after(
+    name: &str,
+    clock: &dyn exc_bus::Clock,
+    publish_ms: u64,
+    run_ms: u64,
+) -> (u64, u64, u64, exc_bus::LoopStats) {
+    let (a, b) = pair(name);
     let subscriber = b.subscriber(&channels::MACHINE_STATE).unwrap();
-    let heartbeats = b.subscriber(&channels::HEARTBEAT).unwrap();
     let mut publisher = a.publisher(&channels::MACHINE_STATE).unwrap();
-    let process = ProcessLoop::new(&b, &clock).unwrap();
+    let process = ProcessLoop::new(&b, clock).unwrap();
     let data = process
         .on_data_within(&subscriber, Duration::from_millis(30))
         .unwrap();
@@ -151,22 +156,68 @@ fn loop_wakes_on_data_and_reports_missed_deadlines() {
             }
             if wake.is(&tick) {
                 ticks += 1;
-                // Publish for the first 100 ms, then go silent.
-                if start.elapsed() < Duration::from_millis(100) {
+                if start.elapsed() < Duration::from_millis(publish_ms) {
                     publisher.publish(MachineState::default(), 0).unwrap();
                 }
             }
-            if start.elapsed() > Duration::from_millis(250) {
+            if start.elapsed() > Duration::from_millis(run_ms) {
                 Flow::Stop
             } else {
                 Flow::Continue
             }
         })
         .unwrap();
+    (got, missed, ticks, stats)
+}
+
+#[test]
+fn loop_wakes_on_data_and_reports_missed_deadlines() {
+    let clock = RealtimeClock;
+    let (got, missed, ticks, stats) = silent_after("loop-data", &clock, 100, 250);
     assert!(got >= 10, "received {got}");
     assert!(missed >= 2, "missed deadlines {missed}");
     assert_eq!(stats.deadline_misses, missed);
     assert!(ticks >= 20, "ticks {ticks}");
+    // How late: the input has been silent since ≈ 100 ms, the run ends at 250 ms.
+    let late_ms = stats.worst_late_ns as f64 * 1e-6;
+    assert!((90.0..=200.0).contains(&late_ms), "worst {late_ms:.1} ms");
+    assert_eq!(stats.overruns, 0, "housekeeping ticks are no overruns");
+}
+
+#[test]
+fn a_lockstep_loop_counts_no_wall_clock_misses_and_an_input_not_started_none() {
+    // Machine time waits for the loop: the same silence is no miss.
+    let clock = LockstepClock::new();
+    let (_, missed, _, stats) = silent_after("loop-lockstep", &clock, 100, 250);
+    assert!(
+        missed >= 2,
+        "the callback still sees the deadline ({missed})"
+    );
+    assert_eq!((stats.deadline_misses, stats.worst_late_ns), (0, 0));
+    // Realtime, an input that never started is not late.
+    let (got, missed, _, stats) = silent_after("loop-unstarted", &RealtimeClock, 0, 120);
+    assert_eq!(got, 0);
+    assert!(missed >= 2, "{missed}");
+    assert_eq!(stats.deadline_misses, 0);
+}
+
+#[test]
+fn a_loop_publishes_its_heartbeats() {
+    let (_a, b) = pair("beats");
+    let clock = RealtimeClock;
+    let heartbeats = b.subscriber(&channels::HEARTBEAT).unwrap();
+    let process = ProcessLoop::new(&b, &clock).unwrap();
+    let _tick = process.every(Duration::from_millis(5)).unwrap();
+    let start = Instant::now();
+    process
+        .run(|_| {
+            if start.elapsed() > Duration::from_millis(150) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
     // The loop published heartbeats: starting, running (at least one), stopping.
     let mut states = Vec::new();
     while let Some(beat) = heartbeats.receive().unwrap() {
@@ -208,7 +259,7 @@ fn a_late_subscriber_can_replay_the_last_second_and_others_do_not() {
 #[test]
 fn the_cycle_accounts_for_every_period() {
     let (_a, b) = pair("cycle");
-    let clock = LockstepClock::new();
+    let clock = RealtimeClock;
     let process = ProcessLoop::new(&b, &clock)
         .unwrap()
         .with_period(Duration::from_millis(1))

@@ -645,6 +645,10 @@ pub struct Heartbeat {
     pub deadline_misses: u64,
     /// The loop's period; 0 for a purely event-driven loop.
     pub period_ns: u64,
+    /// The worst lateness behind the overruns and misses: a tick's delay past its
+    /// schedule, or the longest silence of an input that missed its deadline (ns; 0
+    /// without any).
+    pub worst_late_ns: u64,
 }
 
 // ---------------------------------------------------------------------------------------

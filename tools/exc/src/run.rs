@@ -182,7 +182,8 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let wanted = args.cycles as usize;
     let started = Instant::now();
     let mut halt: Option<(HaltReason, String)> = None;
-    let mut misses: HashMap<String, u64> = HashMap::new();
+    // Per process: overruns and misses, and the worst lateness behind them (ns).
+    let mut misses: HashMap<String, (u64, u64)> = HashMap::new();
     let mut printed = 0;
     let rated_kg = exc_model::MachineParams::load(config_dir.join("excavator.toml"))
         .map_err(|e| InputError(e.to_string()))?
@@ -216,7 +217,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         while let Some(h) = beats.receive()? {
             misses.insert(
                 h.header.source.as_str().to_owned(),
-                h.deadline_misses + h.loop_overruns,
+                (h.deadline_misses + h.loop_overruns, h.worst_late_ns),
             );
         }
         // Each cycle's line as soon as it is done.
@@ -278,18 +279,17 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         0.0
     };
-    let deadline_misses: u64 = misses.values().sum();
-    // Where they were (the worst process), and what they mean in lockstep.
-    let mut about: Vec<String> = misses
+    let deadline_misses: u64 = misses.values().map(|(n, _)| n).sum();
+    // Which processes missed, and by how much (lockstep processes count none: the
+    // machine waits for them).
+    let mut late: Vec<_> = misses.iter().filter(|(_, (n, _))| *n > 0).collect();
+    late.sort_by_key(|(name, (n, _))| (std::cmp::Reverse(*n), name.as_str()));
+    let about: Vec<String> = late
         .iter()
-        .max_by_key(|(_, n)| **n)
-        .filter(|(_, n)| **n > 0)
-        .map(|(name, n)| format!("most in {name}: {n}"))
-        .into_iter()
+        .map(|(name, (n, worst_ns))| {
+            format!("{name}: {n}, worst {:.1} ms late", *worst_ns as f64 * 1e-6)
+        })
         .collect();
-    if deadline_misses > 0 && args.clock == ClockMode::Lockstep {
-        about.push("wall clock: lockstep's results do not depend on them".into());
-    }
     let about = if about.is_empty() {
         String::new()
     } else {
@@ -306,6 +306,10 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 "total_dumped_t": cycles.iter().map(|c| c.dumped_kg).sum::<f64>() / 1000.0,
                 "m3_per_h": m3_per_h,
                 "deadline_misses": deadline_misses,
+                "misses_by_process": misses
+                    .iter()
+                    .map(|(name, (n, worst_ns))| (name.clone(), json!({"misses": n, "worst_late_ns": worst_ns})))
+                    .collect::<serde_json::Map<_, _>>(),
                 "halted": halted,
                 "interrupted": interrupted,
                 "wall_ms": wall_ms,
