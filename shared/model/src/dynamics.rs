@@ -118,6 +118,20 @@ pub struct ArmDynamics {
     terms: Terms,
 }
 
+/// The terms of eq. 2.1 at one (θ, θ̇) ([`ArmDynamics::at`]): what every step from that
+/// state shares, whatever torque it is given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicsAt {
+    /// M(θ) (kg·m²).
+    pub mass: Matrix3<f64>,
+    /// C(θ, θ̇) (kg·m²/s).
+    pub coriolis: Matrix3<f64>,
+    /// g(θ) (N·m).
+    pub gravity: Vector3<f64>,
+    /// τ_μ(θ̇) (N·m).
+    pub friction: Vector3<f64>,
+}
+
 impl ArmDynamics {
     /// A model from raw values (not validated: positive masses and inertias make M
     /// positive definite; other values are the caller's responsibility).
@@ -282,9 +296,8 @@ impl ArmDynamics {
         S.transpose() * n * S
     }
 
-    /// ∂M/∂θ_i for i = 1, 2, 3.
-    fn mass_matrix_partials(&self, theta: &Vector3<f64>) -> [Matrix3<f64>; 3] {
-        let (_, dn2, dn3) = self.absolute_inertia(theta);
+    /// ∂M/∂θ_i for i = 1, 2, 3, from [`Self::absolute_inertia`]'s derivatives.
+    fn mass_matrix_partials_of(dn2: &Matrix3<f64>, dn3: &Matrix3<f64>) -> [Matrix3<f64>; 3] {
         [
             Matrix3::zeros(),
             S.transpose() * dn2 * S,
@@ -292,16 +305,46 @@ impl ArmDynamics {
         ]
     }
 
-    /// Coriolis/centripetal matrix from the Christoffel symbols of M:
-    /// C_kj = Σ_i ½(∂M_kj/∂θ_i + ∂M_ki/∂θ_j − ∂M_ij/∂θ_k) θ̇_i, so Ṁ − 2C is skew-symmetric
-    /// (kg·m²/s).
-    pub fn coriolis_matrix(&self, theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> Matrix3<f64> {
-        let dm = self.mass_matrix_partials(theta);
+    /// C(θ, θ̇) from ∂M/∂θ.
+    fn coriolis_of(dm: &[Matrix3<f64>; 3], theta_dot: &Vector3<f64>) -> Matrix3<f64> {
         Matrix3::from_fn(|k, j| {
             (0..3)
                 .map(|i| 0.5 * (dm[i][(k, j)] + dm[j][(k, i)] - dm[k][(i, j)]) * theta_dot[i])
                 .sum()
         })
+    }
+
+    /// Coriolis/centripetal matrix from the Christoffel symbols of M:
+    /// C_kj = Σ_i ½(∂M_kj/∂θ_i + ∂M_ki/∂θ_j − ∂M_ij/∂θ_k) θ̇_i, so Ṁ − 2C is skew-symmetric
+    /// (kg·m²/s).
+    pub fn coriolis_matrix(&self, theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> Matrix3<f64> {
+        let (_, dn2, dn3) = self.absolute_inertia(theta);
+        Self::coriolis_of(&Self::mass_matrix_partials_of(&dn2, &dn3), theta_dot)
+    }
+
+    /// M(θ) and C(θ, θ̇) together, from one evaluation of the configuration's
+    /// trigonometry (the same numbers as [`Self::mass_matrix`] and
+    /// [`Self::coriolis_matrix`]).
+    pub fn mass_and_coriolis(
+        &self,
+        theta: &Vector3<f64>,
+        theta_dot: &Vector3<f64>,
+    ) -> (Matrix3<f64>, Matrix3<f64>) {
+        let (n, dn2, dn3) = self.absolute_inertia(theta);
+        let mass = S.transpose() * n * S;
+        let coriolis = Self::coriolis_of(&Self::mass_matrix_partials_of(&dn2, &dn3), theta_dot);
+        (mass, coriolis)
+    }
+
+    /// Every term of eq. 2.1 at (θ, θ̇), computed once for the steps that share them.
+    pub fn at(&self, theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> DynamicsAt {
+        let (mass, coriolis) = self.mass_and_coriolis(theta, theta_dot);
+        DynamicsAt {
+            mass,
+            coriolis,
+            gravity: self.gravity_torque(theta),
+            friction: self.friction_torque(theta_dot),
+        }
     }
 
     /// g(θ) of eq. 2.1 = ∂V/∂θ: the joint torque that holds the arm still against gravity
@@ -348,12 +391,20 @@ impl ArmDynamics {
         theta_dot: &Vector3<f64>,
         torque_nm: &Vector3<f64>,
     ) -> Result<Vector3<f64>, DynamicsError> {
-        let m = self.mass_matrix(theta);
-        let rhs = torque_nm
-            - self.coriolis_matrix(theta, theta_dot) * theta_dot
-            - self.gravity_torque(theta)
-            - self.friction_torque(theta_dot);
-        let chol = m.cholesky().ok_or(DynamicsError::NotPositiveDefinite)?;
+        Self::forward_dynamics_at(&self.at(theta, theta_dot), theta_dot, torque_nm)
+    }
+
+    /// [`Self::forward_dynamics`] with the terms at (θ, θ̇) already computed.
+    pub fn forward_dynamics_at(
+        at: &DynamicsAt,
+        theta_dot: &Vector3<f64>,
+        torque_nm: &Vector3<f64>,
+    ) -> Result<Vector3<f64>, DynamicsError> {
+        let rhs = torque_nm - at.coriolis * theta_dot - at.gravity - at.friction;
+        let chol = at
+            .mass
+            .cholesky()
+            .ok_or(DynamicsError::NotPositiveDefinite)?;
         let acc = chol.solve(&rhs);
         if acc.iter().all(|v| v.is_finite()) {
             Ok(acc)
@@ -399,6 +450,25 @@ mod tests {
         let p = MachineParams::embedded_default().expect("valid embedded config");
         let d = ArmDynamics::from_params(&p);
         (p, d)
+    }
+
+    #[test]
+    fn the_shared_terms_are_the_separate_ones_to_the_bit() {
+        let (_, d) = reference();
+        let (theta, theta_dot) = (Vector3::new(0.4, -1.3, -0.7), Vector3::new(0.2, -0.3, 0.5));
+        let at = d.at(&theta, &theta_dot);
+        assert_eq!(at.mass, d.mass_matrix(&theta));
+        assert_eq!(at.coriolis, d.coriolis_matrix(&theta, &theta_dot));
+        assert_eq!(at.gravity, d.gravity_torque(&theta));
+        assert_eq!(at.friction, d.friction_torque(&theta_dot));
+        let torque = Vector3::new(1e5, -2e4, 3e3);
+        let a = ArmDynamics::forward_dynamics_at(&at, &theta_dot, &torque).unwrap();
+        let m = d.mass_matrix(&theta);
+        let rhs = torque
+            - d.coriolis_matrix(&theta, &theta_dot) * theta_dot
+            - d.gravity_torque(&theta)
+            - d.friction_torque(&theta_dot);
+        assert_eq!(a, m.cholesky().unwrap().solve(&rhs));
     }
 
     fn frictionless(mut d: ArmDynamics) -> ArmDynamics {

@@ -58,7 +58,7 @@ mod kinematics;
 mod params;
 
 pub use cylinders::{Cylinder, CylinderError, Cylinders};
-pub use dynamics::{ArmDynamics, DynamicsError, JointFriction, LinkInertia};
+pub use dynamics::{ArmDynamics, DynamicsAt, DynamicsError, JointFriction, LinkInertia};
 pub use kinematics::{IkError, JointLimits, JointPositions, Kinematics, SingularJacobian, TipPose};
 pub use params::{
     BaseParams, BucketParams, CylinderParams, DynamicsParams, HydraulicParams, JointParams,

@@ -8,7 +8,7 @@
 //! saturates. A saturated cylinder that barely moves is *stalled* (DESIGN §8): the
 //! reference runs on, the servo error grows, the log shows it.
 
-use exc_model::{ExcavatorModel, Joint, MachineParams};
+use exc_model::{ArmDynamics, ExcavatorModel, Joint, MachineParams};
 use nalgebra::Vector3;
 
 use crate::PlantError;
@@ -72,6 +72,17 @@ pub struct HydraulicArm {
     theta_dot: Vector3<f64>,
 }
 
+/// The terms of one arm state that every step from it shares ([`HydraulicArm::terms`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmTerms {
+    theta: Vector3<f64>,
+    theta_dot: Vector3<f64>,
+    /// M, C, g and friction at the state.
+    pub dynamics: exc_model::DynamicsAt,
+    /// The cylinders' moment arms (m).
+    pub arms: Vector3<f64>,
+}
+
 impl HydraulicArm {
     /// An arm at rest at `theta`.
     pub fn new(
@@ -108,11 +119,41 @@ impl HydraulicArm {
         tau_ext: &Vector3<f64>,
         dt_s: f64,
     ) -> Result<ArmStep, PlantError> {
+        let terms = self.terms();
+        self.step_with(&terms, angle_ref, rate_ref, tau_ext, dt_s)
+    }
+
+    /// What every step from the arm's present state shares, whatever torque it is given:
+    /// the dynamics' terms and the cylinders' moment arms.
+    pub fn terms(&self) -> ArmTerms {
+        ArmTerms {
+            theta: self.theta,
+            theta_dot: self.theta_dot,
+            dynamics: self.model.dynamics.at(&self.theta, &self.theta_dot),
+            arms: self.model.cylinders.moment_arms_m(&self.theta),
+        }
+    }
+
+    /// [`Self::step`] with `terms` of the present state ([`Self::terms`]): the plant
+    /// predicts a step with and without a load from one set of terms.
+    pub fn step_with(
+        &mut self,
+        terms: &ArmTerms,
+        angle_ref: &Vector3<f64>,
+        rate_ref: &Vector3<f64>,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<ArmStep, PlantError> {
+        if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
+            return Err(PlantError::Diverged(
+                "arm step: the terms are of another state".into(),
+            ));
+        }
         let theta = self.theta;
         let theta_dot = self.theta_dot;
-        let dynamics = &self.model.dynamics;
+        let at = &terms.dynamics;
         let cylinders = &self.model.cylinders;
-        let arms = cylinders.moment_arms_m(&theta);
+        let arms = terms.arms;
 
         // Valve: the commanded joint rate, limited by the flow each valve can pass.
         let mut rate_cmd = rate_ref + (angle_ref - theta) * self.servo.position_gain_per_s;
@@ -122,10 +163,10 @@ impl HydraulicArm {
         }
 
         // Flow source: the torque that brings the rate to the command within `response_s`.
-        let wanted = dynamics.mass_matrix(&theta) * (rate_cmd - theta_dot) / self.servo.response_s
-            + dynamics.coriolis_matrix(&theta, &theta_dot) * theta_dot
-            + dynamics.gravity_torque(&theta)
-            + dynamics.friction_torque(&theta_dot)
+        let wanted = at.mass * (rate_cmd - theta_dot) / self.servo.response_s
+            + at.coriolis * theta_dot
+            + at.gravity
+            + at.friction
             - tau_ext;
 
         let mut out = ArmStep::default();
@@ -156,9 +197,9 @@ impl HydraulicArm {
             }
         }
 
-        let theta_ddot = dynamics
-            .forward_dynamics(&theta, &theta_dot, &(out.actuator_torque_nm + tau_ext))
-            .map_err(|e| PlantError::Diverged(format!("arm dynamics: {e}")))?;
+        let theta_ddot =
+            ArmDynamics::forward_dynamics_at(at, &theta_dot, &(out.actuator_torque_nm + tau_ext))
+                .map_err(|e| PlantError::Diverged(format!("arm dynamics: {e}")))?;
         // Semi-implicit Euler. A joint that would pass its limit meets the cylinder's end
         // stop (estimate: rigid): it stops there, and the stop's reaction is solved for —
         // the other joints move under M_FF θ̈_F = (M θ̈)_F with the stopped joints' θ̈ = 0.
@@ -182,7 +223,7 @@ impl HydraulicArm {
             if !changed {
                 break;
             }
-            let mass = dynamics.mass_matrix(&theta);
+            let mass = at.mass;
             let load = mass * theta_ddot;
             // A stopped joint's rate goes to zero this step: θ̈_j = −θ̇_j / dt, whose
             // coupling load moves to the right-hand side of the free rows.
@@ -245,6 +286,28 @@ impl HydraulicArm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_step_from_shared_terms_is_the_step_and_terms_of_another_state_are_refused() {
+        let params = MachineParams::embedded_default().unwrap();
+        let theta = Vector3::new(0.35, -1.4, -0.5);
+        let mut a = HydraulicArm::new(&params, ServoParams::default(), theta).unwrap();
+        let mut b = a.clone();
+        let (angle_ref, rate_ref) = (theta + Vector3::new(0.01, 0.0, -0.01), Vector3::zeros());
+        let tau = Vector3::new(2e4, -1e4, 5e3);
+        let terms = b.terms();
+        assert_eq!(
+            a.step(&angle_ref, &rate_ref, &tau, 1e-3).unwrap(),
+            b.step_with(&terms, &angle_ref, &rate_ref, &tau, 1e-3)
+                .unwrap()
+        );
+        assert_eq!((a.theta(), a.theta_dot()), (b.theta(), b.theta_dot()));
+        // b has moved on: its old terms no longer describe it.
+        assert!(
+            b.step_with(&terms, &angle_ref, &rate_ref, &tau, 1e-3)
+                .is_err()
+        );
+    }
 
     #[test]
     fn an_end_stop_holds_its_load_without_driving_the_other_joints() {

@@ -620,10 +620,15 @@ impl Plant {
         // Hundreds of kN on a few tonnes make it a stiff damper for an explicit 1 ms step, so
         // the step is predicted without and with it, and the resistance is limited to what
         // brings the tip's free motion to rest.
+        // Every prediction starts from the same state: one set of terms serves them all,
+        // and when the soil's resistance needs no limit, the full prediction is the step.
+        let terms = self.arm.terms();
         let mut soil_share = 1.0;
+        let mut predicted = None;
         if soil.norm() > 0.0 {
             let mut free = self.arm.clone();
-            free.step(
+            free.step_with(
+                &terms,
                 angle_ref,
                 rate_ref,
                 &wrench_torque(obstacle, obstacle_moment_nm),
@@ -641,7 +646,8 @@ impl Plant {
                     soil -= direction * assisting;
                 }
                 let mut full = self.arm.clone();
-                full.step(
+                let full_step = full.step_with(
+                    &terms,
                     angle_ref,
                     rate_ref,
                     &wrench_torque(obstacle + soil, obstacle_moment_nm),
@@ -650,6 +656,8 @@ impl Plant {
                 let along_full = tip_velocity_of(&full.theta_dot()).dot(&direction);
                 if along_full < 0.0 {
                     soil_share = speed / (speed - along_full);
+                } else {
+                    predicted = Some((full, full_step));
                 }
             } else {
                 soil_share = 0.0;
@@ -662,16 +670,24 @@ impl Plant {
         // low-passed at CARRIED_ACCELERATION_HZ: the servo's millisecond chatter is no load
         // any sensor could resolve, the bucket's swings and reversals are.
         let loaded = self.arm.model.dynamics;
-        let arm_step = self.arm.step(angle_ref, rate_ref, &tau_ext, dt_s)?;
+        // (soil × 1 is soil to the bit: the full prediction had this very torque.)
+        let arm_step = match predicted {
+            Some((arm, step)) => {
+                self.arm = arm;
+                step
+            }
+            None => self
+                .arm
+                .step_with(&terms, angle_ref, rate_ref, &tau_ext, dt_s)?,
+        };
         let alpha = 1.0 - (-std::f64::consts::TAU * CARRIED_ACCELERATION_HZ * dt_s).exp();
         let theta_ddot = (self.arm.theta_dot() - theta_dot) / dt_s;
         self.theta_ddot_smooth += (theta_ddot - self.theta_ddot_smooth) * alpha;
-        let carried = (loaded.mass_matrix(&theta) - self.empty.mass_matrix(&theta))
-            * self.theta_ddot_smooth
-            + (loaded.coriolis_matrix(&theta, &theta_dot)
-                - self.empty.coriolis_matrix(&theta, &theta_dot))
-                * theta_dot
-            + loaded.gravity_torque(&theta)
+        let at = &terms.dynamics;
+        let (empty_mass, empty_coriolis) = self.empty.mass_and_coriolis(&theta, &theta_dot);
+        let carried = (at.mass - empty_mass) * self.theta_ddot_smooth
+            + (at.coriolis - empty_coriolis) * theta_dot
+            + at.gravity
             - self.empty.gravity_torque(&theta);
         let external = jacobian
             .transpose()
