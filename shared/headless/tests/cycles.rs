@@ -8,14 +8,7 @@ fn config_dir() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config"))
 }
 
-const SCENARIOS: [&str; 6] = [
-    "flat-clay",
-    "flat-gravel",
-    "slope-clay",
-    "slope-gravel",
-    "wrong-terrain",
-    "buried-pipe",
-];
+use exc_plant::scenario::SHIPPED as SCENARIOS;
 
 #[test]
 fn every_scenario_runs_closed_loop_with_bounded_forces_and_exact_mass_balance() {

@@ -8,14 +8,7 @@ use std::path::PathBuf;
 
 use exc_headless::{CycleSetup, Mode, run_cycle};
 
-const SCENARIOS: [&str; 6] = [
-    "flat-clay",
-    "flat-gravel",
-    "slope-clay",
-    "slope-gravel",
-    "wrong-terrain",
-    "buried-pipe",
-];
+use exc_plant::scenario::SHIPPED as SCENARIOS;
 
 fn dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -352,6 +352,16 @@ mod tests {
     }
 }
 
+/// The six scenarios shipped in `config/scenarios/` (DESIGN §9), in the thesis's order.
+pub const SHIPPED: [&str; 6] = [
+    "flat-clay",
+    "flat-gravel",
+    "slope-clay",
+    "slope-gravel",
+    "wrong-terrain",
+    "buried-pipe",
+];
+
 /// The digging world of one cycle. Every key has a default; scenario files override some.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -33,14 +33,7 @@ fn run(name: &str, sets: &[&str]) -> Result<CycleReport, String> {
 
 #[test]
 fn every_scenario_runs_and_conserves_soil() {
-    for name in [
-        "flat-clay",
-        "flat-gravel",
-        "slope-clay",
-        "slope-gravel",
-        "wrong-terrain",
-        "buried-pipe",
-    ] {
+    for name in exc_plant::scenario::SHIPPED {
         let report = run(name, &[]).unwrap();
         println!("{name}: {report:?}");
         assert!(
