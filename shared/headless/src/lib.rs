@@ -52,14 +52,43 @@ pub enum Mode {
 }
 
 impl Mode {
-    /// `open-loop`, `nominal`, `modulated`.
+    /// Every mode.
+    pub const ALL: [Mode; 4] = [
+        Mode::OpenLoop,
+        Mode::Nominal,
+        Mode::Modulated,
+        Mode::ModulatedAdaptive,
+    ];
+
+    /// `open-loop`, or the controller's mode's name (`nominal`, `modulated`,
+    /// `modulated-adaptive`).
     pub fn name(self) -> &'static str {
+        self.control_mode().map_or("open-loop", ControlMode::name)
+    }
+
+    /// The controller's mode of a closed-loop cycle (the one enum the controller has).
+    pub fn control_mode(self) -> Option<ControlMode> {
         match self {
-            Mode::OpenLoop => "open-loop",
-            Mode::Nominal => "nominal",
-            Mode::Modulated => "modulated",
-            Mode::ModulatedAdaptive => "modulated-adaptive",
+            Mode::OpenLoop => None,
+            Mode::Nominal => Some(ControlMode::Nominal),
+            Mode::Modulated => Some(ControlMode::Modulated),
+            Mode::ModulatedAdaptive => Some(ControlMode::ModulatedAdaptive),
         }
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == text)
+            .ok_or_else(|| {
+                format!(
+                    "mode {text:?}: expected open-loop, nominal, modulated or modulated-adaptive"
+                )
+            })
     }
 }
 
@@ -296,11 +325,8 @@ pub fn run_cycle(
     mut observe: impl FnMut(&StepView<'_>),
 ) -> Result<CycleResult, HeadlessError> {
     let scenario = &setup.sim.scenario;
-    let control_mode = match mode {
-        Mode::Modulated => ControlMode::Modulated,
-        Mode::ModulatedAdaptive => ControlMode::ModulatedAdaptive,
-        Mode::Nominal | Mode::OpenLoop => ControlMode::Nominal,
-    };
+    // Open loop: the controller runs alongside, unmodulated, and does not command.
+    let control_mode = mode.control_mode().unwrap_or(ControlMode::Nominal);
     let scale = setup
         .control
         .pattern_scale(&scenario.soil.preset)

@@ -233,3 +233,19 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
         }
     }
 }
+
+#[test]
+fn a_mode_is_named_parsed_back_and_is_the_controllers_mode_when_closed() {
+    for mode in Mode::ALL {
+        assert_eq!(mode.name().parse::<Mode>(), Ok(mode));
+        if let Some(control) = mode.control_mode() {
+            assert_eq!(control.name(), mode.name());
+        }
+    }
+    assert_eq!(Mode::OpenLoop.control_mode(), None);
+    let error = "closed".parse::<Mode>().unwrap_err();
+    assert!(
+        error.contains("\"closed\"") && error.contains("open-loop"),
+        "{error}"
+    );
+}

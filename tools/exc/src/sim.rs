@@ -13,33 +13,6 @@ use exc_record::McapLog;
 
 use crate::InputError;
 
-/// How the cycle is driven.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// Replay the scenario's taught tip path through IK and the machine's servo (the
-    /// controller runs alongside and reports its estimate, but does not command).
-    OpenLoop,
-    /// The controller follows the nominal DMP plan without force feedback.
-    Nominal,
-    /// The controller bends the plan by the expert force pattern.
-    Modulated,
-    /// As `modulated`, with the pattern's medium scale estimated online during the first
-    /// part of the cut (`config/control.toml` `[modulation.adaptive]`) instead of the
-    /// soil preset's.
-    ModulatedAdaptive,
-}
-
-impl From<Mode> for CycleMode {
-    fn from(mode: Mode) -> Self {
-        match mode {
-            Mode::OpenLoop => CycleMode::OpenLoop,
-            Mode::Nominal => CycleMode::Nominal,
-            Mode::Modulated => CycleMode::Modulated,
-            Mode::ModulatedAdaptive => CycleMode::ModulatedAdaptive,
-        }
-    }
-}
-
 /// Where a headless cycle's nominal plan comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum PlanSource {
@@ -70,9 +43,13 @@ pub struct Args {
     /// Scenario name under `config/scenarios/` (or a path to a scenario TOML).
     #[arg(long)]
     scenario: String,
-    /// How the cycle is driven.
-    #[arg(long, value_enum, default_value_t = Mode::Modulated)]
-    mode: Mode,
+    /// How the cycle is driven: `open-loop` (the taught tip path through IK and the
+    /// servo; the controller runs alongside and reports its estimate, but does not
+    /// command), `nominal` (the DMP plan without force feedback), `modulated` (bent by
+    /// the expert force pattern) or `modulated-adaptive` (the pattern's medium scale
+    /// estimated online in the first part of the cut, `[modulation.adaptive]`).
+    #[arg(long, default_value = "modulated")]
+    mode: CycleMode,
     /// Seed of sensor noise and terrain roughness (overrides the scenario's).
     #[arg(long)]
     seed: Option<u64>,
@@ -127,7 +104,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     }
     let setup = load_setup(config, &args.scenario, &sets, args.planner, &args.model)?;
     let scenario = setup.sim.scenario.clone();
-    let mode: CycleMode = args.mode.into();
+    let mode = args.mode;
 
     let mut log = match &args.record {
         Some(path) => Some(McapLog::create(
