@@ -130,6 +130,9 @@ pub struct CycleSetup {
     pub pattern_path: PathBuf,
     /// The learned planner, when the plan is its and not the taught path's.
     pub learned: Option<LearnedSource>,
+    /// The estimated tip force that halts (N): the supervisor's own,
+    /// `config/supervisor.toml` `force_limit_n`, as in the process set.
+    pub force_limit_n: f64,
 }
 
 /// The learned planner of a cycle and the feature extraction it is fed by.
@@ -167,6 +170,10 @@ impl CycleSetup {
         control
             .pattern_scale(&sim.scenario.soil.preset)
             .map_err(config_error)?;
+        let force_limit_n =
+            exc_supervisor::SupervisorConfig::load(&config_dir.join("supervisor.toml"))
+                .map_err(config_error)?
+                .force_limit_n;
         Ok(Self {
             sim,
             control,
@@ -175,6 +182,7 @@ impl CycleSetup {
             trajectory,
             pattern_path,
             learned: None,
+            force_limit_n,
         })
     }
 
@@ -348,8 +356,8 @@ pub fn run_cycle(
     .map_err(config_error)?;
     let supervisor_mode = parse_mode(&scenario.supervisor.mode)
         .map_err(|e| HeadlessError::Config(format!("supervisor.mode: {e}")))?;
-    let mut supervisor = ForceOverload::new(supervisor_mode, scenario.supervisor.force_limit_n)
-        .map_err(config_error)?;
+    let mut supervisor =
+        ForceOverload::new(supervisor_mode, setup.force_limit_n).map_err(config_error)?;
     let dbc = setup.sim.dbc.clone();
     let mut decoder =
         StateDecoder::new(&dbc, StateDecoderConfig::default()).map_err(config_error)?;

@@ -249,3 +249,32 @@ fn a_mode_is_named_parsed_back_and_is_the_controllers_mode_when_closed() {
         "{error}"
     );
 }
+
+#[test]
+fn the_overload_limit_is_the_supervisors_own() {
+    // One place for the limit: config/supervisor.toml, as for the process set.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config");
+    std::fs::create_dir_all(&config).unwrap();
+    copy_dir(&config_dir(), &config);
+    let path = config.join("supervisor.toml");
+    let shipped = std::fs::read_to_string(&path).unwrap();
+    let lowered = shipped.replace("force_limit_n = 300000.0", "force_limit_n = 50000.0");
+    assert_ne!(shipped, lowered, "the shipped limit line");
+    std::fs::write(&path, lowered).unwrap();
+    let shipped = CycleSetup::load(&config_dir(), "flat-clay", &[]).unwrap();
+    let low = CycleSetup::load(&config, "flat-clay", &[]).unwrap();
+    assert_eq!((shipped.force_limit_n, low.force_limit_n), (300e3, 50e3));
+    let r = run_cycle(&low, Mode::Nominal, false, |_| {}).unwrap();
+    assert!(r.halted, "a 50 kN limit is crossed in a flat-clay cut");
+    assert!(
+        !run_cycle(&shipped, Mode::Nominal, false, |_| {})
+            .unwrap()
+            .halted
+    );
+    std::fs::write(&path, "force_limit_n = \"high\"\n").unwrap();
+    let error = CycleSetup::load(&config, "flat-clay", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("supervisor.toml"), "{error}");
+}

@@ -520,10 +520,9 @@ pub struct FeaturesBias {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SupervisorSpec {
-    /// `monitor` (record only) or `enforce` (halt).
+    /// `monitor` (record only) or `enforce` (halt). The force limit is the supervisor's
+    /// own (`config/supervisor.toml`), for the process set and headless runs alike.
     pub mode: String,
-    /// Estimated tip force above which the supervisor halts.
-    pub force_limit_n: f64,
 }
 
 impl Default for Scenario {
@@ -575,7 +574,6 @@ impl Default for Scenario {
             },
             supervisor: SupervisorSpec {
                 mode: "monitor".into(),
-                force_limit_n: 300e3,
             },
             faults: FaultSpec {
                 checksum_from_s: -1.0,
@@ -735,13 +733,6 @@ impl Scenario {
                 range: "{monitor, enforce}".into(),
             });
         }
-        check_range(
-            "supervisor.force_limit_n",
-            self.supervisor.force_limit_n,
-            1e3,
-            2e6,
-            "N",
-        )?;
         Ok(())
     }
 }

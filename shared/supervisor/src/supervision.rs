@@ -48,6 +48,22 @@ pub enum SupervisionError {
     },
 }
 
+impl SupervisorConfig {
+    /// Reads `path` (normally `config/supervisor.toml`), naming it in any error. Ranges
+    /// are checked where the settings are used ([`Supervisor::new`]).
+    pub fn load(path: &Path) -> Result<Self, SupervisionError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| SupervisionError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| SupervisionError::Parse {
+            path: shown,
+            detail: e.to_string().trim_end().to_owned(),
+        })
+    }
+}
+
 impl MachineRange {
     /// The joint limits and the strongest cylinder's push at relief, from the machine's
     /// parameters.
@@ -87,15 +103,7 @@ impl Supervision {
     pub fn load(dir: &Path, mode: Option<&str>, lockstep: bool) -> Result<Self, SupervisionError> {
         let path = dir.join("supervisor.toml");
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(&path).map_err(|source| SupervisionError::Read {
-            path: shown.clone(),
-            source,
-        })?;
-        let mut config: SupervisorConfig =
-            toml::from_str(&text).map_err(|e| SupervisionError::Parse {
-                path: shown.clone(),
-                detail: e.to_string().trim_end().to_owned(),
-            })?;
+        let mut config = SupervisorConfig::load(&path)?;
         let setting = |source| SupervisionError::Setting {
             path: shown.clone(),
             source,
