@@ -214,7 +214,10 @@ impl DriverGate {
         }
         self.writer.set_state_stamp(stamp_ns);
         self.last_state_ns = stamp_ns;
-        self.steps.answered(stamp_ns, state);
+        // Only lockstep offers a step again (realtime decodes every batch).
+        if self.lockstep {
+            self.steps.answered(stamp_ns, state);
+        }
         Some(state)
     }
 
