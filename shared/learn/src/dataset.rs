@@ -21,12 +21,14 @@ use exc_terrain::FeatureConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
+use exc_plant::weighing::Weighing;
 
 pub use exc_planning::{NORMALISED_S, PROFILE_SAMPLES};
 /// After ground contact the tip counts as having dug once this far below the ground (m).
 pub const DUG_M: f64 = 0.05;
-/// The weighing height and end of a cycle (m; thesis §3.2).
-pub const END_HEIGHT_M: f64 = 0.5;
+/// A cycle ends at its weighing (DESIGN §9): the tip this far above the scanned ground
+/// after digging (m).
+pub use exc_plant::weighing::WEIGH_HEIGHT_M as END_HEIGHT_M;
 /// A cycle shorter than this is a graze, longer a stop: neither is segmented (s).
 pub const CYCLE_RANGE_S: (f64, f64) = (2.0, 20.0);
 /// Largest gap between two decoded states before a log is refused (s; the machine sends
@@ -271,8 +273,8 @@ pub fn segment(
     let tips = centred_mean(&raw, SMOOTH_HALF_WINDOW);
     let mut out = Segmentation::default();
     let mut scan = None::<usize>;
-    // (start index, scan index, has dug)
-    let mut open: Option<(usize, usize, bool)> = None;
+    // (start index, scan index, its weighing)
+    let mut open: Option<(usize, usize, Weighing<()>)> = None;
     for (i, state) in series.states.iter().enumerate() {
         let stamp = state.header.stamp_ns;
         // The newest scan at or before this state (only used to start a cycle).
@@ -287,10 +289,10 @@ pub fn segment(
             None => {
                 let Some(s) = scan else { continue };
                 if profiles[s].z_at(tip_x).is_some_and(|z| tip_z <= z) {
-                    open = Some((i, s, false));
+                    open = Some((i, s, Weighing::new()));
                 }
             }
-            Some((start, s, dug)) => {
+            Some((start, s, mut weighing)) => {
                 let t0 = ns_to_s(series.states[start].header.stamp_ns);
                 let Some(ground) = profiles[s].z_at(tip_x) else {
                     out.skipped
@@ -299,14 +301,14 @@ pub fn segment(
                     continue;
                 };
                 let height = tip_z - ground;
-                let dug = dug || height <= -DUG_M;
+                let weighed = weighing.sample(height <= -DUG_M, height, || ());
                 if t - t0 > CYCLE_RANGE_S.1 {
                     out.skipped.push((
                         t0,
                         format!("no end within {} s of ground contact", CYCLE_RANGE_S.1),
                     ));
                     open = None;
-                } else if dug && height >= END_HEIGHT_M {
+                } else if weighed {
                     if t - t0 < CYCLE_RANGE_S.0 {
                         out.skipped.push((
                             t0,
@@ -320,11 +322,11 @@ pub fn segment(
                         });
                     }
                     open = None;
-                } else if !dug && height > END_HEIGHT_M {
+                } else if !weighing.has_dug() && height > END_HEIGHT_M {
                     // Touched and left without digging.
                     open = None;
                 } else {
-                    open = Some((start, s, dug));
+                    open = Some((start, s, weighing));
                 }
             }
         }

@@ -15,12 +15,14 @@ use exc_model::{ExcavatorModel, JointLimits, TipPose};
 use exc_plant::open_loop::{STEP_S, build_terrain, command_frame};
 use exc_plant::simulator::{SimConfig, SimOutput, Simulator};
 use exc_plant::terrain::Terrain;
+use exc_plant::weighing::Weighing;
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::LearnError;
-use crate::operator::{CycleIntent, DigPath, Ground, OperatorClass, Reaction, WEIGH_HEIGHT_M};
+use crate::dataset::DUG_M;
+use crate::operator::{CycleIntent, DigPath, Ground, OperatorClass, Reaction};
 
 /// What to demonstrate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,8 +48,6 @@ const MAX_POUR_S: f64 = 4.0;
 /// The longest an operator waits, curled, for a lagging bucket to clear the truck's rim
 /// before opening it (s; estimate).
 const MAX_CLEAR_S: f64 = 3.0;
-/// The tip counts as having dug once this far below the ground it saw (m).
-const DUG_M: f64 = 0.05;
 
 /// One demonstrated cycle as the plant's truth saw it (the reference the segmentation of
 /// the logs is checked against).
@@ -200,7 +200,7 @@ pub fn run_demos(
             overload_events: 0,
         };
         let steps = (path.duration_s() / STEP_S).round() as usize;
-        let mut dug = false;
+        let mut weighing = Weighing::new();
         for k in 0..=steps {
             let t = k as f64 * STEP_S;
             let truth = sim.plant().truth();
@@ -208,11 +208,8 @@ pub fn run_demos(
             if record.contact_ns.is_none() && height <= 0.0 {
                 record.contact_ns = Some(sim.stamp_ns());
             }
-            dug |= record.contact_ns.is_some() && height <= -DUG_M;
-            if dug && record.weighed_ns.is_none() && height >= WEIGH_HEIGHT_M {
-                record.weighed_ns = Some(sim.stamp_ns());
-                record.payload_kg = truth.bucket_soil_kg;
-            }
+            let digs = record.contact_ns.is_some() && height <= -DUG_M;
+            weighing.sample(digs, height, || (sim.stamp_ns(), truth.bucket_soil_kg));
             let u = (t - path.contact_s()) / path.intent().dig_s;
             let lift = reaction.step(truth.contact_force_n.norm(), u, STEP_S);
             record.max_lift_m = if lift.abs() > record.max_lift_m.abs() {
@@ -222,6 +219,9 @@ pub fn run_demos(
             };
             let angles = ik(&path.pose(t, lift), &format!("cycle {index} at {t:.3} s"))?;
             advance(&mut sim, &angles, &mut observe)?;
+        }
+        if let Some((stamp_ns, payload_kg)) = weighing.weighed() {
+            (record.weighed_ns, record.payload_kg) = (Some(stamp_ns), payload_kg);
         }
         let events_after = sim.plant().overloads.events();
         record.overload_events = events_after - events_before;

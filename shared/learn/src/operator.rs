@@ -119,8 +119,7 @@ pub const APPROACH_BEYOND_M: f64 = 0.30;
 pub const OUT_HEIGHT_M: f64 = 1.0;
 /// ... in this time (s).
 pub const OUT_S: f64 = 0.5;
-/// The tip is weighed this far above the ground (thesis §3.2).
-pub const WEIGH_HEIGHT_M: f64 = 0.5;
+pub use exc_plant::weighing::WEIGH_HEIGHT_M;
 
 /// One cycle as the operator means to dig it (drawn from their habits).
 #[derive(Debug, Clone, Copy, PartialEq)]

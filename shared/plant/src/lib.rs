@@ -67,6 +67,7 @@ pub mod simulator;
 pub mod soil;
 pub mod terrain;
 pub mod trajectory;
+pub mod weighing;
 pub mod world;
 
 /// A plant that cannot be built or cannot go on.

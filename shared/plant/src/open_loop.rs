@@ -17,9 +17,8 @@ use crate::trajectory::Trajectory;
 
 /// Machine time step (DESIGN §8: ≥ 1 kHz).
 pub const STEP_S: f64 = 1e-3;
-/// The payload is weighed when the tip is this far above the ground after digging
-/// (thesis §3.2, DESIGN §8).
-pub const WEIGH_HEIGHT_M: f64 = 0.5;
+pub use crate::weighing::WEIGH_HEIGHT_M;
+use crate::weighing::Weighing;
 
 /// The metrics of one cycle, named as everywhere else (DESIGN §9, §14).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -181,8 +180,8 @@ pub struct CycleMeter {
     datum_m: f64,
     volume_before_m3: f64,
     report: CycleReport,
-    engaged: bool,
-    weighed: Option<(f64, f64)>,
+    /// Payload (kg) and time (s) at the weighing.
+    weighing: Weighing<(f64, f64)>,
     dig_start_s: Option<f64>,
 }
 
@@ -197,8 +196,7 @@ impl CycleMeter {
             datum_m,
             volume_before_m3,
             report: CycleReport::default(),
-            engaged: false,
-            weighed: None,
+            weighing: Weighing::new(),
             dig_start_s: None,
         }
     }
@@ -221,12 +219,10 @@ impl CycleMeter {
         report.max_depth_m = report.max_depth_m.max(depth);
         report.peak_lift_ratio = report.peak_lift_ratio.max(truth.lift_ratio);
         report.peak_pitch_rad = report.peak_pitch_rad.max(truth.base_pitch_rad.abs());
-        self.engaged |= truth.cut_depth_m > 0.0;
         let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
-        if self.engaged && self.weighed.is_none() && height >= WEIGH_HEIGHT_M {
-            self.weighed = Some((truth.bucket_soil_kg, truth.time_s));
-        }
-        self.weighed.is_some()
+        self.weighing.sample(truth.cut_depth_m > 0.0, height, || {
+            (truth.bucket_soil_kg, truth.time_s)
+        })
     }
 
     /// The cycle's report (payload at the weighing point, or what is in the bucket at
@@ -235,7 +231,8 @@ impl CycleMeter {
         let plant = sim.plant();
         let mut report = self.report;
         let (payload_kg, cycle_s) = self
-            .weighed
+            .weighing
+            .weighed()
             .unwrap_or((plant.ledger().in_bucket_kg, plant.truth().time_s));
         report.payload_t = payload_kg / 1000.0;
         report.fill_ratio = payload_kg / rated_load_kg;

@@ -15,10 +15,9 @@ use std::collections::BTreeMap;
 
 use exc_messages::{ControllerStatus, CyclePhase, ForceEstimate, SimGroundTruth};
 use exc_plant::scenario::TerrainSpec;
+use exc_plant::weighing::Weighing;
 use exc_plant::world::Overloads;
 
-/// Height above the ground at which the payload is weighed (DESIGN §9).
-const WEIGH_HEIGHT_M: f64 = 0.5;
 /// How many unpaired samples of each side are kept (4 s at 1 kHz).
 const UNPAIRED: usize = 4000;
 
@@ -63,9 +62,8 @@ struct Current {
     plan_step: Option<u64>,
     plan_stamp_ns: Option<u64>,
     start_dumped_kg: f64,
-    engaged: bool,
-    weighed: Option<(f64, u64)>,
-    weighed_stamp_ns: Option<u64>,
+    /// Payload (kg), step and stamp at the weighing (a contact force counts as digging).
+    weighing: Weighing<(f64, u64, u64)>,
     peak_force_n: f64,
     max_depth_m: f64,
     overloads: Overloads,
@@ -86,9 +84,7 @@ impl Current {
             plan_step: None,
             plan_stamp_ns: None,
             start_dumped_kg,
-            engaged: false,
-            weighed: None,
-            weighed_stamp_ns: None,
+            weighing: Weighing::new(),
             peak_force_n: 0.0,
             max_depth_m: 0.0,
             overloads: Overloads::default(),
@@ -104,7 +100,7 @@ impl Current {
 
     /// Whether a sample stamped `stamp_ns` is before the weighing (or there is none yet).
     fn before_weighing(&self, stamp_ns: u64) -> bool {
-        self.weighed_stamp_ns.is_none_or(|w| stamp_ns < w)
+        self.weighing.weighed().is_none_or(|(_, _, w)| stamp_ns < w)
     }
 
     fn add_observer_error(&mut self, (ex, ez): (f64, f64), (x, z): (f64, f64)) {
@@ -115,7 +111,8 @@ impl Current {
     fn numbers(&self, finished: bool) -> CycleNumbers {
         let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
         let seconds = |step: u64| step.saturating_sub(self.start_step) as f64 * 1e-3;
-        let (payload_kg, weighed_step) = self.weighed.unwrap_or((self.soil_kg, self.last_step));
+        let (payload_kg, weighed_step, _) =
+            (self.weighing.weighed()).unwrap_or((self.soil_kg, self.last_step, 0));
         let o = &self.overloads;
         CycleNumbers {
             cycle: self.number,
@@ -227,20 +224,18 @@ impl RunMeter {
         c.soil_kg = t.bucket_soil_kg;
         let force = t.contact.force_norm_n();
         c.peak_force_n = c.peak_force_n.max(force);
-        c.engaged |= force > 0.0;
         let original = self.terrain.ground_z_at_m(t.tip.x_m);
         c.max_depth_m = c.max_depth_m.max(original - t.tip.z_m);
         // The plant decides each episode (with its hysteresis); a cycle counts them.
         c.overloads
             .follow([t.base_lifted, t.base_dragged, t.relief_stalled], dt_s);
-        if c.weighed.is_none() {
-            let high = c.engaged && t.tip.z_m - t.ground_z_m >= WEIGH_HEIGHT_M;
+        let weighed = (t.bucket_soil_kg, t.step, t.header.stamp_ns);
+        let height_m = t.tip.z_m - t.ground_z_m;
+        if !c.weighing.sample(force > 0.0, height_m, || weighed) {
             // Counted from the plan's start, as `exc sim` does (not the return before it).
             let plan_start = c.plan_step.unwrap_or(c.start_step);
-            let late = t.step.saturating_sub(plan_start) >= self.weigh_by_steps;
-            if high || late {
-                c.weighed = Some((t.bucket_soil_kg, t.step));
-                c.weighed_stamp_ns = Some(t.header.stamp_ns);
+            if t.step.saturating_sub(plan_start) >= self.weigh_by_steps {
+                c.weighing.force(|| weighed);
             }
         }
         if c.before_weighing(t.header.stamp_ns) {
