@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, ClockMode, Flow, ProcessLoop, Replay, RunClock};
+use exc_bus::{Bus, ClockMode, Flow, PredictiveWait, ProcessLoop, Replay, RunClock};
 use exc_control::{ControlMode, Controller, ControllerLoop, LoopOutput};
 use exc_messages::channels;
 
@@ -36,6 +36,10 @@ struct Args {
     /// A state later than this counts as a missed input deadline.
     #[arg(long, default_value_t = 5)]
     state_deadline_ms: u64,
+    /// Realtime: wake LEAD µs before each 1 kHz state is due and poll for it for at most
+    /// WINDOW µs (`exc bench loop` measures the cost); event-driven when absent.
+    #[arg(long, value_name = "LEAD_US/WINDOW_US")]
+    predictive_wait: Option<PredictiveWait>,
 }
 
 fn main() -> ExitCode {
@@ -55,15 +59,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut commands = bus.publisher(&channels::JOINT_COMMAND)?;
     let mut estimates = bus.publisher(&channels::FORCE_ESTIMATE)?;
     let mut statuses = bus.publisher(&channels::CONTROLLER_STATUS)?;
+    // The command first: the driver waits for it; the rest is for observers.
     let mut publish = |out: LoopOutput| -> anyhow::Result<()> {
-        statuses.publish_some(out.status, out.stamp_ns)?;
+        commands.publish_some(out.command, out.stamp_ns)?;
         estimates.publish_some(out.estimate, out.stamp_ns)?;
-        Ok(commands.publish_some(out.command, out.stamp_ns)?)
+        Ok(statuses.publish_some(out.status, out.stamp_ns)?)
     };
     let process = ProcessLoop::new(&bus, &clock)?;
     let on_state =
         process.on_data_within(&states, Duration::from_millis(args.state_deadline_ms))?;
     let (on_plan, on_supervisor) = (process.on_data(&plans)?, process.on_data(&supervisor)?);
+    process.predict(&on_state, args.predictive_wait)?;
     tracing::info!(mode = %args.mode, soil = %args.soil, "controlling");
     process.try_run(|wake| -> anyhow::Result<Flow> {
         if wake.is(&on_supervisor) {
@@ -85,10 +91,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         control.skipped((states.received() - before).saturating_sub(1));
         Ok(Flow::Continue)
     })?;
-    let (steps, holds) = (
-        control.controller().stats().steps,
-        control.controller().stats().holds,
-    );
-    tracing::info!(steps, holds, "controller stopped");
+    let (stats, polled) = (control.controller().stats(), process.prediction_stats());
+    tracing::info!(stats.steps, stats.holds, ?polled, "controller stopped");
     Ok(())
 }

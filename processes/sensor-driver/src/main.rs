@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 
-use exc_bus::{Bus, Clock, ClockMode, Flow, ProcessLoop, RunClock, monotonic_ns};
+use exc_bus::{Bus, Clock, ClockMode, Flow, PredictiveWait, ProcessLoop, RunClock, monotonic_ns};
 use exc_can::{DriverGate, FrameBackend, Polled, Send};
 use exc_messages::channels;
 
@@ -27,6 +27,9 @@ struct Args {
     /// `realtime` or `lockstep` (with the simulator).
     #[arg(long, default_value = "realtime")]
     clock: ClockMode,
+    /// Realtime: poll for each 1 kHz command from LEAD µs before it is due, ≤ WINDOW µs.
+    #[arg(long, value_name = "LEAD_US/WINDOW_US")]
+    predictive_wait: Option<PredictiveWait>,
 }
 
 fn main() -> ExitCode {
@@ -48,6 +51,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
     let process = ProcessLoop::new(&bus, &clock)?.with_period(Duration::from_millis(1))?;
     let (on_frames, on_command) = (process.on_data(&from_machine)?, process.on_data(&commands)?);
     let on_lease = process.on_data(&leases)?;
+    process.predict(&on_command, args.predictive_wait)?;
     let mut send = |sent: Option<Send>, backend: &mut FrameBackend| -> anyhow::Result<()> {
         if let Some(sent) = sent
             && !backend.send(&sent.frame)?
@@ -65,25 +69,24 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         while wake.is(&on_frames)
             && let Some(batch) = from_machine.receive()?
         {
-            clock.advance_to(batch.header.stamp_ns);
-            if let Some(state) = gate.on_frames(&batch, batch.header.stamp_ns) {
-                states.publish(state, state.header.stamp_ns)?;
-            }
+            let stamp_ns = batch.header.stamp_ns;
+            clock.advance_to(stamp_ns);
+            states.publish_some(gate.on_frames(&batch, stamp_ns), stamp_ns)?;
         }
         // In realtime a backlog (the driver was not scheduled) is answered by its newest.
         while wake.is(&on_command)
             && let Some(c) = commands.take(clock.is_lockstep())?
         {
-            let sent = gate.on_command(&c, clock.now_ns(), monotonic_ns());
-            send(sent, &mut backend)?;
+            send(
+                gate.on_command(&c, clock.now_ns(), monotonic_ns()),
+                &mut backend,
+            )?;
         }
         if wake.is_tick() {
             match backend.poll(clock.now_ns())? {
                 Polled::Ended => return Ok(Flow::Stop),
-                Polled::Batch(batch) => {
-                    if let Some(state) = gate.on_frames(&batch, batch.header.stamp_ns) {
-                        states.publish(state, state.header.stamp_ns)?;
-                    }
+                Polled::Batch(b) => {
+                    states.publish_some(gate.on_frames(&b, b.header.stamp_ns), b.header.stamp_ns)?
                 }
                 Polled::Sim => {}
             }
@@ -91,10 +94,7 @@ fn drive(args: &Args) -> anyhow::Result<()> {
         }
         Ok(Flow::Continue)
     })?;
-    tracing::info!(
-        dropped = backend.dropped(),
-        "sensor driver stopped: {}",
-        gate.summary()
-    );
+    let dropped = backend.dropped();
+    tracing::info!(dropped, "sensor driver stopped: {}", gate.summary());
     Ok(())
 }

@@ -81,6 +81,9 @@ pub enum BusError {
     /// The real-time scheduling setting cannot be used.
     #[error("{0}")]
     Scheduling(String),
+    /// A setting given to the bus is wrong (named in the message).
+    #[error("{0}")]
+    Setting(String),
     /// The signal handler could not be installed.
     #[error("cannot install the SIGINT/SIGTERM handler: {0}")]
     Signal(String),

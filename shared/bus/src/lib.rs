@@ -9,9 +9,11 @@
 //!   the subscriber counts sequence gaps per source.
 //! * [`ProcessLoop`] — a WaitSet loop (notification, deadline, interval) that sleeps until
 //!   something happens, counts overruns and missed deadlines, publishes the process's
-//!   heartbeat and stops on SIGINT/SIGTERM. No busy polling. Its cycle period runs on a
-//!   kernel timer ([`PeriodicTimer`]), because iceoryx2 intervals have millisecond
-//!   resolution.
+//!   heartbeat and stops on SIGINT/SIGTERM. No unbounded polling: a bounded predictive
+//!   wait on one 1 kHz input when asked for ([`PredictiveWait`], [`ArrivalPredictor`]),
+//!   and, opt-in, polling between the steps of a lockstep set that is the machine's only work
+//!   ([`LOCKSTEP_POLL_ENV`]). Its cycle period runs on a kernel timer
+//!   ([`PeriodicTimer`]), because iceoryx2 intervals have millisecond resolution.
 //! * [`DeathWatch`] — critical processes' deaths as a WaitSet event (pidfd).
 //! * [`Clock`] — `realtime` (CLOCK_MONOTONIC, shared by every process on the machine) or
 //!   `lockstep` (time is what the simulator's step says it is). Components never read a
@@ -44,6 +46,7 @@ mod death;
 mod error;
 pub mod logging;
 mod node;
+mod predict;
 mod pubsub;
 pub mod realtime;
 mod run;
@@ -57,9 +60,10 @@ pub use clock::{
 pub use death::{DeathWatch, executable};
 pub use error::BusError;
 pub use node::{Bus, PROCESS_NAME_ENV, Replay};
+pub use predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
 pub use pubsub::{CloudPublisher, CloudSubscriber, Publisher, SeqTracker, Subscriber};
-pub use run::{Flow, LoopStats, ProcessLoop, Trigger, Wake};
-pub use timer::PeriodicTimer;
+pub use run::{Flow, LOCKSTEP_POLL_ENV, LoopStats, ProcessLoop, Trigger, Wake};
+pub use timer::{PeriodicTimer, WakeTimer};
 
 pub use exc_messages::channels::{Channel, ServicePrefix};
 pub use exc_messages::{ErasedMessage, Header, Message, Sample};

@@ -244,16 +244,16 @@ impl<T: Message> Subscriber<T> {
     /// Drains the queue and returns the newest message, if any arrived.
     pub fn latest(&self) -> Result<Option<T>, BusError> {
         let mut newest = None;
-        while let Some(message) = self.receive()? {
-            newest = Some(message);
-        }
+        self.drain(|message| newest = Some(message))?;
         Ok(newest)
     }
 
-    /// Hands every waiting message to `f`; returns how many there were.
+    /// Hands every waiting message to `f`; returns how many there were. Wake-ups are
+    /// consumed once, before the first (one syscall per drain, not per message).
     pub fn drain(&self, mut f: impl FnMut(T)) -> Result<u64, BusError> {
+        self.inbox.clear_wakeups();
         let mut n = 0;
-        while let Some(message) = self.receive()? {
+        while let Some(message) = self.poll()? {
             f(message);
             n += 1;
         }

@@ -1,6 +1,6 @@
 //! The process loop: sleep in a WaitSet until data, a deadline or an interval wakes us.
 
-use std::cell::{Cell, RefCell};
+use std::cell::{Cell, OnceCell, RefCell};
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
@@ -9,8 +9,10 @@ use iceoryx2::prelude::*;
 use exc_messages::channels;
 use exc_messages::{Heartbeat, Message, ProcessState};
 
+use crate::predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
 use crate::pubsub::{CloudSubscriber, Publisher, Subscriber};
-use crate::{Bus, BusError, Clock, DeathWatch, PeriodicTimer, shutdown};
+use crate::timer::WakeTimer;
+use crate::{Bus, BusError, Clock, DeathWatch, PeriodicTimer, monotonic_ns, shutdown};
 
 /// How often every process publishes its heartbeat.
 pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
@@ -18,6 +20,17 @@ pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
 /// Longest sleep between checks of the stop flag (a signal sets it; the WaitSet does not
 /// return for it).
 const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// In lockstep, where the set is the only work (DESIGN §2), a loop may poll: after each
+/// wake for data it polls this long (yielding the core between polls) before it blocks,
+/// since the next step's input follows within tens of microseconds. A set with nothing
+/// to do blocks.
+const LOCKSTEP_POLL_NS: u64 = 2_000_000;
+
+/// The environment variable that lets lockstep loops poll: `on` when the set is the
+/// machine's only work (`EXC_LOCKSTEP_POLL=on exc run --clock lockstep`), `off` by
+/// default: sets side by side (as the tests run them) starve each other when they poll.
+pub const LOCKSTEP_POLL_ENV: &str = "EXC_LOCKSTEP_POLL";
 
 /// What the loop's callback wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,6 +77,18 @@ pub struct Trigger<'w, 'a> {
     guard: WaitSetGuard<'w, 'a, ipc::Service>,
     /// For data with a deadline: what the loop knows of its input.
     input: Option<Rc<InputWatch>>,
+    /// When its data last woke the loop (CLOCK_MONOTONIC ns), for a predictive wait.
+    arrival: Rc<Cell<Option<u64>>>,
+}
+
+impl<'w, 'a> Trigger<'w, 'a> {
+    fn new(guard: WaitSetGuard<'w, 'a, ipc::Service>, input: Option<Rc<InputWatch>>) -> Self {
+        Self {
+            guard,
+            input,
+            arrival: Rc::new(Cell::new(None)),
+        }
+    }
 }
 
 /// A deadline input's state, shared by its [`Trigger`] (which sees the data, in
@@ -80,6 +105,8 @@ struct InputWatch {
 pub struct Wake {
     /// None for the loop's own cycle tick.
     id: Option<WaitSetAttachmentId<ipc::Service>>,
+    /// When the loop woke for it (CLOCK_MONOTONIC ns).
+    at_ns: u64,
 }
 
 impl Wake {
@@ -89,9 +116,12 @@ impl Wake {
             .id
             .as_ref()
             .is_some_and(|id| id.has_event_from(&trigger.guard));
-        if hit && let Some(input) = &trigger.input {
-            input.seen.set(true);
-            input.silent_since.set(None);
+        if hit {
+            trigger.arrival.set(Some(self.at_ns));
+            if let Some(input) = &trigger.input {
+                input.seen.set(true);
+                input.silent_since.set(None);
+            }
         }
         hit
     }
@@ -131,6 +161,70 @@ pub struct ProcessLoop<'a> {
     /// Lockstep: wall-clock lateness means nothing (machine time waits), so none is
     /// counted.
     machine_paced: bool,
+    /// The predictive wait on one input, when asked for ([`ProcessLoop::predict`]).
+    prediction: OnceCell<Prediction>,
+    /// When the loop last woke for data (CLOCK_MONOTONIC ns): a polling lockstep loop
+    /// polls for [`LOCKSTEP_POLL_NS`] after it before it blocks.
+    last_event_ns: Cell<u64>,
+    /// Lockstep with [`LOCKSTEP_POLL_ENV`] `on`.
+    lockstep_polls: bool,
+}
+
+/// A predictive wait's state: the input's schedule, the timer that wakes the loop
+/// shortly before the next sample, and the window being polled. Polling is the WaitSet
+/// itself with a zero timeout, so every other input, tick and deadline is served as
+/// always while the loop polls.
+struct Prediction {
+    arrival: Rc<Cell<Option<u64>>>,
+    seen_ns: Cell<Option<u64>>,
+    predictor: RefCell<ArrivalPredictor>,
+    timer: WakeTimer,
+    armed_ns: Cell<Option<u64>>,
+    /// The wake being polled for, and when polling began.
+    polling: Cell<Option<(PlannedWake, u64)>>,
+    stats: Cell<PredictionStats>,
+}
+
+impl Prediction {
+    /// Before each wait: learns the last arrival, ends a window whose sample came or
+    /// whose time is up, and says how long the wait may block (zero while polling).
+    fn before_wait(&self, now_ns: u64) -> Result<Duration, BusError> {
+        let mut predictor = self.predictor.borrow_mut();
+        let arrival = self.arrival.get();
+        let fresh = arrival.is_some() && arrival != self.seen_ns.get();
+        if let (true, Some(at)) = (fresh, arrival) {
+            predictor.observe(at);
+            self.seen_ns.set(arrival);
+        }
+        if let Some((planned, start_ns)) = self.polling.get() {
+            let caught = fresh && arrival >= Some(planned.wake_ns);
+            if !caught && now_ns < planned.until_ns && !shutdown::requested() {
+                return Ok(Duration::ZERO);
+            }
+            let mut stats = self.stats.get();
+            if caught {
+                stats.caught += 1;
+            } else {
+                stats.missed += 1;
+            }
+            stats.polled_ns += now_ns.saturating_sub(start_ns);
+            self.stats.set(stats);
+            predictor.polled(planned.arrival_ns);
+            self.polling.set(None);
+        }
+        let Some(planned) = predictor.plan(now_ns) else {
+            return Ok(STOP_POLL);
+        };
+        if now_ns >= planned.wake_ns {
+            self.polling.set(Some((planned, now_ns)));
+            return Ok(Duration::ZERO);
+        }
+        if self.armed_ns.get() != Some(planned.wake_ns) {
+            self.timer.set_at_ns(planned.wake_ns)?;
+            self.armed_ns.set(Some(planned.wake_ns));
+        }
+        Ok(STOP_POLL)
+    }
 }
 
 impl<'a> ProcessLoop<'a> {
@@ -150,6 +244,10 @@ impl<'a> ProcessLoop<'a> {
             stats: Cell::new(LoopStats::default()),
             cycle: None,
             machine_paced: clock.is_machine_time(),
+            lockstep_polls: clock.is_machine_time()
+                && std::env::var(LOCKSTEP_POLL_ENV).is_ok_and(|v| v.trim() == "on"),
+            prediction: OnceCell::new(),
+            last_event_ns: Cell::new(0),
         };
         process.beat(ProcessState::Starting);
         Ok(process)
@@ -185,7 +283,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard, input: None })
+        Ok(Trigger::new(guard, None))
     }
 
     /// Wakes the loop whenever a point cloud arrives.
@@ -197,7 +295,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard, input: None })
+        Ok(Trigger::new(guard, None))
     }
 
     /// Wakes the loop when a process that `watch` watches dies ([`DeathWatch::dead`]).
@@ -206,7 +304,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(watch)
             .map_err(Self::attach_error)?;
-        Ok(Trigger { guard, input: None })
+        Ok(Trigger::new(guard, None))
     }
 
     /// Wakes on data, and also when no data arrived for `deadline` (see
@@ -227,10 +325,7 @@ impl<'a> ProcessLoop<'a> {
         });
         let id = WaitSetAttachmentId::from_guard(&guard);
         self.deadlines.borrow_mut().push((id, input.clone()));
-        Ok(Trigger {
-            guard,
-            input: Some(input),
-        })
+        Ok(Trigger::new(guard, Some(input)))
     }
 
     /// Wakes the loop every `period`, for slow housekeeping (flushing, discovery). iceoryx2
@@ -246,7 +341,40 @@ impl<'a> ProcessLoop<'a> {
             id: WaitSetAttachmentId::from_guard(&guard),
             period,
         });
-        Ok(Trigger { guard, input: None })
+        Ok(Trigger::new(guard, None))
+    }
+
+    /// Waits predictively on `trigger`'s input (a stream of period `wait.period`): the loop wakes `wait.lead` before each sample is due and polls
+    /// for it for at most `wait.window`, then blocks as always. Other inputs wake the
+    /// loop as before. Only in realtime: a machine-time loop ignores it (lockstep has no
+    /// schedule to predict), and so does `None` (event-driven). One input per loop.
+    pub fn predict(
+        &self,
+        trigger: &Trigger<'_, '_>,
+        wait: Option<PredictiveWait>,
+    ) -> Result<(), BusError> {
+        let Some(wait) = wait.filter(|_| !self.machine_paced) else {
+            return Ok(());
+        };
+        let prediction = Prediction {
+            arrival: trigger.arrival.clone(),
+            seen_ns: Cell::new(None),
+            predictor: RefCell::new(ArrivalPredictor::new(wait)),
+            timer: WakeTimer::new()?,
+            armed_ns: Cell::new(None),
+            polling: Cell::new(None),
+            stats: Cell::new(PredictionStats::default()),
+        };
+        self.prediction
+            .set(prediction)
+            .map_err(|_| BusError::Loop("a loop predicts one input only".into()))
+    }
+
+    /// What the predictive wait did so far (zeros without one).
+    pub fn prediction_stats(&self) -> PredictionStats {
+        self.prediction
+            .get()
+            .map_or_else(PredictionStats::default, |p| p.stats.get())
     }
 
     /// Counters so far.
@@ -341,13 +469,42 @@ impl<'a> ProcessLoop<'a> {
             ),
             None => None,
         };
+        let prediction = match self.prediction.get() {
+            Some(p) => Some((
+                p,
+                self.waitset
+                    .attach_notification(&p.timer)
+                    .map_err(Self::attach_error)?,
+            )),
+            None => None,
+        };
         self.beat(ProcessState::Running);
         let mut stop = false;
         while !stop && !shutdown::requested() {
+            let now_ns = monotonic_ns();
+            let timeout = match &prediction {
+                Some((p, _)) => p.before_wait(now_ns)?,
+                None if self.lockstep_polls
+                    && now_ns.saturating_sub(self.last_event_ns.get()) < LOCKSTEP_POLL_NS =>
+                {
+                    // SAFETY: plain syscall: lets a process with work run first.
+                    unsafe { libc::sched_yield() };
+                    Duration::ZERO
+                }
+                None => STOP_POLL,
+            };
             self.waitset
                 .wait_and_process_once_with_timeout(
                     |id| {
                         let now = Instant::now();
+                        let at_ns = monotonic_ns();
+                        if let Some((p, guard)) = &prediction
+                            && id.has_event_from(guard)
+                        {
+                            // Its expiry only ends the blocking wait: the loop polls next.
+                            p.timer.expired();
+                            return CallbackProgression::Continue;
+                        }
                         if id.has_event_from(&heartbeat) {
                             self.beat(ProcessState::Running);
                             return CallbackProgression::Continue;
@@ -368,11 +525,16 @@ impl<'a> ProcessLoop<'a> {
                                     stats.worst_late_ns = stats.worst_late_ns.max(late);
                                 }
                                 self.stats.set(stats);
-                                Wake { id: None }
+                                Wake { id: None, at_ns }
                             }
                             _ => {
+                                // Data (not the loop's own ticks) keeps a lockstep loop polling.
+                                self.last_event_ns.set(at_ns);
                                 self.account(&id, now);
-                                Wake { id: Some(id) }
+                                Wake {
+                                    id: Some(id),
+                                    at_ns,
+                                }
                             }
                         };
                         if on_wake(&wake) == Flow::Stop {
@@ -381,7 +543,7 @@ impl<'a> ProcessLoop<'a> {
                         }
                         CallbackProgression::Continue
                     },
-                    STOP_POLL,
+                    timeout,
                 )
                 .map_err(|e| BusError::Loop(format!("{e:?}")))?;
         }

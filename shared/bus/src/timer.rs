@@ -34,37 +34,66 @@ fn timespec(duration: Duration) -> libc::timespec {
     }
 }
 
+fn timerfd() -> Result<FileDescriptor, BusError> {
+    // SAFETY: plain syscall; the result is checked.
+    let raw = unsafe {
+        libc::timerfd_create(
+            libc::CLOCK_MONOTONIC,
+            libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+        )
+    };
+    FileDescriptor::new(raw).ok_or_else(|| {
+        BusError::Loop(format!(
+            "timerfd_create: {}",
+            std::io::Error::last_os_error()
+        ))
+    })
+}
+
+/// Sets `fd`'s timer (`flags` 0: relative, or `TFD_TIMER_ABSTIME`).
+fn settime(fd: &FileDescriptor, flags: i32, spec: &libc::itimerspec) -> Result<(), BusError> {
+    // SAFETY: `fd` is a timerfd we own; `spec` is valid.
+    let rc =
+        unsafe { libc::timerfd_settime(fd.native_handle(), flags, spec, std::ptr::null_mut()) };
+    if rc != 0 {
+        return Err(BusError::Loop(format!(
+            "timerfd_settime: {}",
+            std::io::Error::last_os_error()
+        )));
+    }
+    Ok(())
+}
+
+/// Expirations since the last read of `fd` (0 if none: a spurious wake-up).
+fn expirations(fd: &FileDescriptor) -> u64 {
+    let mut count = 0u64;
+    // SAFETY: reading 8 bytes from our own non-blocking timerfd into a u64.
+    let n = unsafe {
+        libc::read(
+            fd.native_handle(),
+            (&mut count as *mut u64).cast(),
+            std::mem::size_of::<u64>(),
+        )
+    };
+    if n == std::mem::size_of::<u64>() as isize {
+        count
+    } else {
+        0
+    }
+}
+
 impl PeriodicTimer {
     /// A timer that first expires one `period` from now, then every `period`.
     pub fn new(period: Duration) -> Result<Self, BusError> {
         if period.is_zero() {
             return Err(BusError::Loop("a timer period must be positive".into()));
         }
-        // SAFETY: plain syscall; the result is checked.
-        let raw = unsafe {
-            libc::timerfd_create(
-                libc::CLOCK_MONOTONIC,
-                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
-            )
-        };
-        let fd = FileDescriptor::new(raw).ok_or_else(|| {
-            BusError::Loop(format!(
-                "timerfd_create: {}",
-                std::io::Error::last_os_error()
-            ))
-        })?;
+        let fd = timerfd()?;
         let spec = libc::itimerspec {
             it_interval: timespec(period),
             it_value: timespec(period),
         };
-        // SAFETY: `raw` is the timerfd just created and owned by `fd`; `spec` is valid.
-        let rc = unsafe { libc::timerfd_settime(raw, 0, &spec, std::ptr::null_mut()) };
-        if rc != 0 {
-            return Err(BusError::Loop(format!(
-                "timerfd_settime: {}",
-                std::io::Error::last_os_error()
-            )));
-        }
+        settime(&fd, 0, &spec)?;
         Ok(Self { fd, period })
     }
 
@@ -75,20 +104,44 @@ impl PeriodicTimer {
 
     /// Periods elapsed since the last call (0 if none: a spurious wake-up).
     pub fn expirations(&self) -> u64 {
-        let mut count = 0u64;
-        // SAFETY: reading 8 bytes from our own non-blocking timerfd into a u64.
-        let n = unsafe {
-            libc::read(
-                self.fd.native_handle(),
-                (&mut count as *mut u64).cast(),
-                std::mem::size_of::<u64>(),
-            )
+        expirations(&self.fd)
+    }
+}
+
+/// A one-shot CLOCK_MONOTONIC timer set to absolute times (the predictive wait's wake).
+#[derive(Debug)]
+pub struct WakeTimer {
+    fd: FileDescriptor,
+}
+
+impl FileDescriptorBased for WakeTimer {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for WakeTimer {}
+
+impl WakeTimer {
+    /// A timer not set.
+    pub fn new() -> Result<Self, BusError> {
+        Ok(Self { fd: timerfd()? })
+    }
+
+    /// Expires once at CLOCK_MONOTONIC `at_ns` (at once if it has passed), replacing any
+    /// earlier setting.
+    pub fn set_at_ns(&self, at_ns: u64) -> Result<(), BusError> {
+        let spec = libc::itimerspec {
+            it_interval: timespec(Duration::ZERO),
+            // A zero it_value disarms: the earliest absolute time is 1 ns.
+            it_value: timespec(Duration::from_nanos(at_ns.max(1))),
         };
-        if n == std::mem::size_of::<u64>() as isize {
-            count
-        } else {
-            0
-        }
+        settime(&self.fd, libc::TFD_TIMER_ABSTIME, &spec)
+    }
+
+    /// Consumes an expiry; true if there was one.
+    pub fn expired(&self) -> bool {
+        expirations(&self.fd) > 0
     }
 }
 
@@ -110,5 +163,18 @@ mod tests {
             "{n} expirations in {periods:.2} periods"
         );
         assert!(PeriodicTimer::new(Duration::ZERO).is_err());
+    }
+
+    #[test]
+    fn a_wake_timer_expires_once_at_its_time() {
+        let timer = WakeTimer::new().unwrap();
+        assert!(!timer.expired(), "not set");
+        timer.set_at_ns(crate::monotonic_ns() + 2_000_000).unwrap();
+        assert!(!timer.expired());
+        std::thread::sleep(Duration::from_millis(4));
+        assert!(timer.expired());
+        assert!(!timer.expired(), "one shot");
+        timer.set_at_ns(1).unwrap();
+        assert!(timer.expired(), "a time in the past expires at once");
     }
 }

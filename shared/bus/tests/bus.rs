@@ -344,3 +344,82 @@ fn a_channel_has_one_writer_and_a_second_is_refused() {
     drop(_writer);
     let _again = b.publisher(&channels::MACHINE_STATE).unwrap();
 }
+
+/// A 1 kHz stream from another thread into a loop that waits predictively on it, with a
+/// second input on the same loop; the stream stops after `publish_ms`.
+#[test]
+fn a_predictive_wait_loses_nothing_serves_other_inputs_and_stops_polling_a_silent_stream() {
+    let (a, b) = pair("predict");
+    let prefix = a.prefix().clone();
+    let states = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let beats = b.subscriber(&channels::ENABLE_LEASE).unwrap();
+    let (sent_states, publish_ms) = (200u64, 200u64);
+    let sender = std::thread::spawn(move || {
+        let bus = Bus::with_prefix("test-sender", prefix).unwrap();
+        let mut publisher = bus.publisher(&channels::MACHINE_STATE).unwrap();
+        let mut other = bus.publisher(&channels::ENABLE_LEASE).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        let start = exc_bus::monotonic_ns();
+        for k in 0..sent_states {
+            exc_bus::sleep_until_ns(start + k * 1_000_000);
+            publisher.publish(MachineState::default(), k).unwrap();
+            // Another input between the samples: it must wake the loop while it polls.
+            if k % 10 == 5 {
+                other
+                    .publish(exc_messages::EnableLease::default(), k)
+                    .unwrap();
+            }
+        }
+    });
+    let clock = RealtimeClock;
+    let process = ProcessLoop::new(&b, &clock).unwrap();
+    let on_state = process.on_data(&states).unwrap();
+    let on_beat = process.on_data(&beats).unwrap();
+    let _housekeeping = process.every(Duration::from_millis(10)).unwrap();
+    let wait = exc_bus::PredictiveWait::new(
+        Duration::from_millis(1),
+        Duration::from_micros(80),
+        Duration::from_micros(250),
+    )
+    .unwrap();
+    process.predict(&on_state, Some(wait)).unwrap();
+    assert!(
+        process.predict(&on_beat, Some(wait)).is_err(),
+        "one input per loop"
+    );
+    let (mut got, mut beats_got) = (0u64, 0u64);
+    let mut polled_at_silence = None;
+    let start = Instant::now();
+    process
+        .run(|wake| {
+            if wake.is(&on_state) {
+                got += states.drain(|_| {}).unwrap();
+            }
+            if wake.is(&on_beat) {
+                beats_got += beats.drain(|_| {}).unwrap();
+            }
+            let elapsed = start.elapsed();
+            if elapsed > Duration::from_millis(50 + publish_ms + 50) && polled_at_silence.is_none()
+            {
+                polled_at_silence = Some(process.prediction_stats());
+            }
+            if elapsed > Duration::from_millis(50 + publish_ms + 300) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    sender.join().unwrap();
+    let stats = process.prediction_stats();
+    assert_eq!(got, sent_states, "every state received");
+    assert_eq!(beats_got, sent_states / 10, "the other input served");
+    assert!(stats.caught + stats.missed > 0, "it polled: {stats:?}");
+    // 250 ms of silence: at most a few windows (4 periods) were polled for after it.
+    let at_silence = polled_at_silence.unwrap();
+    assert_eq!(stats, at_silence, "no polling for a silent stream");
+    assert!(
+        stats.polled_ns < 200 * 250_000,
+        "polled at most a window per sample: {stats:?}"
+    );
+}

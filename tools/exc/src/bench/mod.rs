@@ -33,6 +33,9 @@ pub struct Args {
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// `loop`: the predictive wait measured beside the event-driven baseline.
+    #[arg(long, value_name = "LEAD_US/WINDOW_US", default_value = round_trip::DEFAULT_PREDICTIVE_WAIT)]
+    predictive_wait: exc_bus::PredictiveWait,
 }
 
 /// Arguments of the hidden receiving side.
@@ -72,7 +75,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 report.insert("ipc".into(), serde_json::to_value(&ipc)?);
             }
             Part::Loop => {
-                let round_trip = round_trip::run(args.seconds)?;
+                let round_trip = round_trip::run(args.seconds, args.predictive_wait)?;
                 if !args.json {
                     round_trip::print(&round_trip);
                 }
