@@ -12,8 +12,25 @@ use exc_can::excavator;
 use exc_messages::{HaltReason, SupervisorState, channels};
 use exc_system_tests::{Proc, binary, taught_plan, unique_prefix, workspace};
 
+/// The fault tests assert detection times in milliseconds: each runs with no other set
+/// of this binary beside it (the others may share the machine with each other).
+static MACHINE: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn timed() -> std::sync::RwLockWriteGuard<'static, ()> {
+    MACHINE
+        .write()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn untimed() -> std::sync::RwLockReadGuard<'static, ()> {
+    MACHINE
+        .read()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 #[test]
 fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
+    let _alone = timed();
     let prefix = unique_prefix("set");
     let config = workspace().join("config");
     let config = config.to_str().unwrap();
@@ -119,6 +136,7 @@ fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
 
 #[test]
 fn the_driver_names_what_it_cannot_open() {
+    let _shared = untimed();
     let config = workspace().join("config");
     // Issue 13: a log of CAN FD frames only (or an empty one) replayed as 0 states, exit 0.
     let dir = tempfile::tempdir().unwrap();
@@ -147,6 +165,7 @@ fn the_driver_names_what_it_cannot_open() {
 
 #[test]
 fn the_driver_replays_a_candump_log_into_machine_state() {
+    let _shared = untimed();
     use exc_plant::simulator::{SimConfig, Simulator};
     // 300 ms of the simulator's sensor frames as a candump log.
     let config = SimConfig::load(&workspace().join("config"), "flat-clay", &[]).unwrap();
@@ -307,6 +326,7 @@ fn halt_with_sim_fault(
 
 #[test]
 fn corrupt_pressure_checksums_halt_as_invalid_data() {
+    let _alone = timed();
     let (status, safe_s) = halt_with_sim_fault("set-checksum", "checksum_from_s", 0.5);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
     assert!(
@@ -324,6 +344,7 @@ const SENSOR_FAULT_TO_SAFE_S: f64 = 0.05;
 
 #[test]
 fn out_of_sequence_imu_counters_halt_as_invalid_data() {
+    let _alone = timed();
     let (status, safe_s) = halt_with_sim_fault("set-counter", "counter_skip_from_s", 0.5);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
     assert!(
@@ -336,6 +357,7 @@ fn out_of_sequence_imu_counters_halt_as_invalid_data() {
 
 #[test]
 fn silent_sensors_halt_as_invalid_data() {
+    let _alone = timed();
     let (status, safe_s) = halt_with_sim_fault("set-silence", "silence_from_s", 0.5);
     assert_eq!(status.halt_reason, HaltReason::InvalidData);
     assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
@@ -434,6 +456,7 @@ fn kill_and_halt(victim: &str) -> exc_messages::SupervisorStatus {
 
 #[test]
 fn killing_the_planner_or_the_driver_halts_the_set() {
+    let _alone = timed();
     // Deaths are kernel events (pidfd): each is noticed before any deadline runs out, and
     // named (kill_and_halt asserts the times against the lease).
     for victim in ["planner", "sensor-driver"] {
@@ -445,7 +468,7 @@ fn killing_the_planner_or_the_driver_halts_the_set() {
 
 /// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`, the
 /// planner serving the taught path (these tests are about faults, not about plans; the
-/// learned planner's set is `exc run`'s, tests/tests/run.rs).
+/// learned planner's set is `exc run`'s, tests/tests/system/run.rs).
 fn start_set(prefix: &str, config: &str) -> Vec<Proc> {
     start_set_with(prefix, config, &[], &[])
 }
@@ -496,6 +519,7 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
 
 #[test]
 fn an_estimated_force_over_the_limit_stops_the_machine_at_the_next_step() {
+    let _alone = timed();
     // The shipped limit (300 kN) is above this cycle's estimate (≈ 143 kN peak): 100 kN.
     let dir = tempfile::tempdir().unwrap();
     let config = config_with(
@@ -551,6 +575,7 @@ fn an_estimated_force_over_the_limit_stops_the_machine_at_the_next_step() {
 
 #[test]
 fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
+    let _shared = untimed();
     let prefix = unique_prefix("set-reset");
     let config = workspace().join("config");
     let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
@@ -642,6 +667,7 @@ fn exc_reset_clears_a_halt_and_the_machine_follows_again() {
 
 #[test]
 fn a_killed_recorder_stops_nothing_and_its_log_keeps_the_run_up_to_the_kill() {
+    let _shared = untimed();
     let prefix = unique_prefix("set-recorder");
     let config = workspace().join("config");
     let dir = tempfile::tempdir().unwrap();
@@ -741,6 +767,7 @@ fn a_killed_recorder_stops_nothing_and_its_log_keeps_the_run_up_to_the_kill() {
 
 #[test]
 fn the_lidar_features_process_fits_every_scan_of_the_simulator() {
+    let _shared = untimed();
     let prefix = unique_prefix("lidar");
     let config = workspace().join("config");
     let config = config.to_str().unwrap();
@@ -785,6 +812,7 @@ fn the_lidar_features_process_fits_every_scan_of_the_simulator() {
 
 #[test]
 fn the_planner_stops_lowering_the_plan_at_its_depth_limit() {
+    let _shared = untimed();
     let prefix = unique_prefix("set-depth");
     let config = workspace().join("config");
     let config = config.to_str().unwrap();
@@ -838,6 +866,7 @@ fn start_realtime_set(prefix: &str, config: &str) -> Vec<Proc> {
 
 #[test]
 fn a_frozen_controllers_backlog_is_not_followed_and_a_frozen_supervisor_says_so() {
+    let _alone = timed();
     // Issue 13, findings 4 and 5: after SIGSTOP of the controller for 200 ms the driver
     // followed 197 enabled frames answering states up to 200 ms old; a supervisor
     // stopped for 200 ms halted with "stale_state (200.8 ms old)".
@@ -908,6 +937,7 @@ fn a_frozen_controllers_backlog_is_not_followed_and_a_frozen_supervisor_says_so(
 
 #[test]
 fn a_second_writer_with_the_sets_prefix_is_refused_and_the_set_digs_on() {
+    let _shared = untimed();
     // Issue 13, finding 6: `EXC_PREFIX=<set> exc-demo-publisher` published 976 forged
     // machine states in a second; the controller used them and nothing halted.
     let prefix = unique_prefix("forge");

@@ -179,6 +179,8 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     // is weighed when the plan and its overtime are over, as `exc sim` does.
     let weigh_by_steps = ((exc_dmp::CYCLE_TAU_S + exc_headless::OVERTIME_S) / 1e-3).round() as u64;
     let mut meter = RunMeter::new(scenario.terrain.clone(), weigh_by_steps);
+    // Machine time against wall time, from the first ground truth to the last.
+    let mut pace: Option<((Instant, u64), (Instant, u64))> = None;
     let wanted = args.cycles as usize;
     let started = Instant::now();
     let mut halt: Option<(HaltReason, String)> = None;
@@ -210,6 +212,8 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         }
         while let Some(t) = truth.receive()? {
             meter.on_truth(&t);
+            let now = (Instant::now(), t.step);
+            pace = Some((pace.map_or(now, |(first, _)| first), now));
         }
         while let Some(e) = estimates.receive()? {
             meter.on_estimate(&e);
@@ -296,6 +300,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         format!(" ({})", about.join("; "))
     };
     let halted = halt.as_ref().is_some_and(|(r, _)| *r != HaltReason::None);
+    let (machine_s, speed) = pace.map_or((0.0, 0.0), |((t0, s0), (t1, s1))| {
+        let machine_s = s1.saturating_sub(s0) as f64 * 1e-3;
+        (
+            machine_s,
+            machine_s / t1.duration_since(t0).as_secs_f64().max(1e-9),
+        )
+    });
     if args.json {
         println!(
             "{}",
@@ -313,11 +324,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                 "halted": halted,
                 "interrupted": interrupted,
                 "wall_ms": wall_ms,
+                "machine_s": machine_s,
+                "speed_over_real_time": speed,
             })
         );
     } else {
         println!(
-            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {deadline_misses} deadline misses{about}{}{}",
+            "summary: {} of {wanted} cycles, {:.2} t, {:.0} m³/h, {machine_s:.1} s of machine time at {speed:.1}× real time, {deadline_misses} deadline misses{about}{}{}",
             cycles.len(),
             total_kg / 1000.0,
             m3_per_h,

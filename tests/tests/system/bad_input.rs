@@ -311,6 +311,11 @@ fn every_numeric_flag_at_its_extremes_is_refused_naming_it() {
             "--seconds",
             vec!["0", "-1", "NaN", "inf", "1e300"],
         ),
+        (
+            vec!["bench", "loop"],
+            "--predictive-wait",
+            vec!["60", "x/250", "-1/250", "300/200", "60/900", "60/0"],
+        ),
     ];
     let (mut count, mut failures) = (0, Vec::new());
     for (before, flag, values) in cases {
