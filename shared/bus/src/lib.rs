@@ -59,7 +59,7 @@ pub use clock::{
 };
 pub use death::{DeathWatch, executable};
 pub use error::BusError;
-pub use node::{Bus, PROCESS_NAME_ENV, Replay};
+pub use node::{Bus, PROCESS_NAME_ENV, ROOT_ENV, Replay};
 pub use predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
 pub use pubsub::{CloudPublisher, CloudSubscriber, Publisher, SeqTracker, Subscriber};
 pub use run::{Flow, LOCKSTEP_POLL_ENV, LoopStats, ProcessLoop, Trigger, Wake};

@@ -315,10 +315,32 @@ fn shared_memory_is_private_to_the_user() {
         checked += 1;
     }
     assert!(checked > 0, "no iceoryx2 segment found in /dev/shm");
-    for entry in std::fs::read_dir("/tmp/iceoryx2").unwrap().flatten() {
-        let mode = entry.metadata().unwrap().permissions().mode() & 0o777;
-        assert_eq!(mode & 0o002, 0, "{:?} is writable by others", entry.path());
+    // The set's own root (exc_bus::ROOT_ENV, else /tmp/exc-iceoryx2-<uid>), not iceoryx2's
+    // shared /tmp/iceoryx2: closed to others, and nothing in it writable by them.
+    use std::os::unix::fs::MetadataExt;
+    let uid = std::fs::metadata("/proc/self").unwrap().uid();
+    let root = std::env::var_os(exc_bus::ROOT_ENV)
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| format!("/tmp/exc-iceoryx2-{uid}").into());
+    let mode = std::fs::metadata(&root).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode & 0o077, 0, "{} is open to others: {mode:o}", root.display());
+    for entry in walk(&root) {
+        let mode = std::fs::symlink_metadata(&entry).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode & 0o002, 0, "{entry:?} is writable by others");
     }
+}
+
+/// Every path under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let path = entry.path();
+        if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            out.extend(walk(&path));
+        }
+        out.push(path);
+    }
+    out
 }
 
 #[test]
