@@ -323,9 +323,18 @@ fn shared_memory_is_private_to_the_user() {
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| format!("/tmp/exc-iceoryx2-{uid}").into());
     let mode = std::fs::metadata(&root).unwrap().permissions().mode() & 0o777;
-    assert_eq!(mode & 0o077, 0, "{} is open to others: {mode:o}", root.display());
+    assert_eq!(
+        mode & 0o077,
+        0,
+        "{} is open to others: {mode:o}",
+        root.display()
+    );
     for entry in walk(&root) {
-        let mode = std::fs::symlink_metadata(&entry).unwrap().permissions().mode() & 0o777;
+        let mode = std::fs::symlink_metadata(&entry)
+            .unwrap()
+            .permissions()
+            .mode()
+            & 0o777;
         assert_eq!(mode & 0o002, 0, "{entry:?} is writable by others");
     }
 }
