@@ -88,7 +88,8 @@ pub struct ModulationConfig {
     /// directory.
     pub pattern_set: PathBuf,
     /// What the learned plans follow: `terrain` (the pattern of the plan's terrain, from
-    /// `pattern_set`) or `single` (the thesis's one pattern, `pattern`).
+    /// `pattern_set`), `single` (the thesis's one pattern, `pattern`) or `plan` (the one
+    /// the plan carries, `pattern` when it has none).
     pub pattern_source: PatternSource,
     /// f_margin of eq. 3.1 (N): the force error at which the feedback saturates.
     pub f_margin_n: f64,
@@ -112,6 +113,9 @@ pub enum PatternSource {
     Terrain,
     /// One pattern for every plan (`pattern`), as the thesis has it.
     Single,
+    /// The pattern each plan carries, predicted by the planner's model from the features
+    /// it planned with (issue 14); `pattern` for a plan without one.
+    Plan,
 }
 
 /// The medium's force scale estimated online (`modulated-adaptive`): over the first
@@ -180,6 +184,10 @@ impl ControlConfig {
                     .map_err(error)?,
             ),
             PatternSource::Single => exc_modulator::Patterns::Single(
+                exc_modulator::ForcePattern::load(&config_dir.join(&self.modulation.pattern))
+                    .map_err(error)?,
+            ),
+            PatternSource::Plan => exc_modulator::Patterns::FromPlan(
                 exc_modulator::ForcePattern::load(&config_dir.join(&self.modulation.pattern))
                     .map_err(error)?,
             ),

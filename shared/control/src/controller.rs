@@ -168,6 +168,39 @@ pub struct Controller {
 /// decimetres, not metres.
 pub const APPROACH_CONTACT_BAND_M: f64 = 1.0;
 
+/// The force pattern `plan` carries, if any: `Err` names what is wrong with a malformed one.
+pub fn plan_pattern(plan: &NominalPlan) -> Result<Option<ForcePattern>, String> {
+    let p = &plan.pattern;
+    if p.mean_n.is_empty() && p.sd_n.is_empty() {
+        return Ok(None);
+    }
+    if p.mean_n.len() != p.sd_n.len() {
+        return Err(format!(
+            "pattern: {} means and {} sds",
+            p.mean_n.len(),
+            p.sd_n.len()
+        ));
+    }
+    if !(p.step_s.is_finite() && p.step_s > 0.0) {
+        return Err(format!("pattern: step_s = {} (positive)", p.step_s));
+    }
+    let samples = p
+        .mean_n
+        .as_slice()
+        .iter()
+        .zip(p.sd_n.as_slice())
+        .enumerate()
+        .map(|(k, (mean_n, sd_n))| exc_modulator::PatternSample {
+            t_s: k as f64 * p.step_s,
+            mean_n: *mean_n,
+            sd_n: *sd_n,
+        })
+        .collect();
+    ForcePattern::new(samples, &format!("the plan of cycle {}", plan.cycle))
+        .map(Some)
+        .map_err(|e| format!("pattern: {e}"))
+}
+
 fn hold_name(reason: &str) -> Name {
     Name::new(reason)
 }
@@ -307,15 +340,20 @@ impl Controller {
         }
         match tip_dmp_of(plan, &self.dmp) {
             Ok(dmp) => {
+                // The pattern the plan carries (checked whatever is followed: a malformed
+                // one is a malformed plan), else the configured one.
+                let carried = plan_pattern(plan).map_err(ControlError::Plan)?;
+                let pattern = match (&self.patterns, carried) {
+                    (Patterns::FromPlan(_), Some(p)) => p,
+                    (patterns, _) => patterns.for_slope(plan.terrain_slope_rad),
+                };
                 if self.mode == ControlMode::ModulatedAdaptive {
                     self.modulator
                         .set_scale(1.0)
                         .map_err(|e| ControlError::Plan(e.to_string()))?;
                 }
                 self.reflex.reset();
-                // The pattern of the terrain the plan is made for.
-                self.modulator
-                    .set_pattern(self.patterns.for_slope(plan.terrain_slope_rad));
+                self.modulator.set_pattern(pattern);
                 self.plan = Some(ActivePlan {
                     cycle: plan.cycle,
                     states: dmp.start_state(),
@@ -1003,6 +1041,49 @@ pub(crate) mod tests {
             valid: Validity::ALL,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_plan_s_own_pattern_is_followed_when_configured_and_a_malformed_one_refused() {
+        let (c, plan) = controller(ControlMode::Modulated);
+        let fallback = c.modulator.pattern().clone();
+        let params = MachineParams::embedded_default().unwrap();
+        let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
+        let dmp = DmpConfig::default();
+        let from_plan = Patterns::FromPlan(fallback.clone());
+        let mut c = Controller::new(
+            &params,
+            &config,
+            dmp,
+            from_plan,
+            1.0,
+            ControlMode::Modulated,
+        )
+        .unwrap();
+        let mut carrying = plan;
+        carrying.pattern = exc_messages::PlanPattern {
+            step_s: 0.5,
+            mean_n: exc_messages::FixedVec::from_slice(&[0.0, 120e3, 120e3]).unwrap(),
+            sd_n: exc_messages::FixedVec::from_slice(&[0.0, 15e3, 15e3]).unwrap(),
+        };
+        c.set_plan(&carrying).unwrap();
+        assert_eq!(c.modulator.pattern().at(0.75), (120e3, 15e3));
+        // A plan without one: the configured pattern.
+        c.set_plan(&plan).unwrap();
+        assert_eq!(c.modulator.pattern().at(0.75), fallback.at(0.75));
+        // Followed only where configured: the single pattern ignores a carried one.
+        let (mut single, _) = controller(ControlMode::Modulated);
+        single.set_plan(&carrying).unwrap();
+        assert_eq!(single.modulator.pattern().at(0.75), fallback.at(0.75));
+        // A malformed one is a malformed plan, whatever is followed.
+        let mut bad = carrying;
+        bad.pattern.sd_n = exc_messages::FixedVec::from_slice(&[0.0, 1.0]).unwrap();
+        let err = single.set_plan(&bad).unwrap_err().to_string();
+        assert!(err.contains("3 means and 2 sds"), "{err}");
+        bad.pattern.sd_n = carrying.pattern.sd_n;
+        bad.pattern.mean_n = exc_messages::FixedVec::from_slice(&[0.0, f64::NAN, 1.0]).unwrap();
+        assert!(c.set_plan(&bad).is_err());
+        assert_eq!(c.modulator.pattern().at(0.75), fallback.at(0.75), "kept");
     }
 
     #[test]

@@ -82,6 +82,7 @@ pub fn plan_message(
         dims,
         trajectory_slope_rad: trajectory_slope_rad(poses),
         terrain_slope_rad,
+        pattern: Default::default(),
     })
 }
 

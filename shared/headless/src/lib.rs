@@ -199,7 +199,7 @@ impl CycleSetup {
         let m = &setup.control.modulation;
         setup.pattern_path = config_dir.join(match m.pattern_source {
             exc_control::PatternSource::Terrain => &m.pattern_set,
-            exc_control::PatternSource::Single => &m.pattern,
+            exc_control::PatternSource::Single | exc_control::PatternSource::Plan => &m.pattern,
         });
         setup.pattern = setup
             .control

@@ -5,12 +5,12 @@
 
 use exc_dmp::DmpConfig;
 use exc_policy::{
-    CycleParameters, DmpCard, Mlp, ModelCard, Normalisation, Policy, TrainSettings, TrainingCard,
-    matrix,
+    CycleParameters, DmpCard, Mlp, ModelCard, Normalisation, PatternCard, Policy, TrainSettings,
+    TrainingCard, matrix,
 };
 
 use crate::LearnError;
-use crate::dataset::Sample;
+use crate::dataset::{NORMALISED_S, Sample};
 pub use exc_planning::path::{input_of_features, path_of, plan_of, surface_of};
 
 /// The model's inputs for a sample (see [`exc_policy::INPUTS`]).
@@ -53,6 +53,9 @@ pub struct TrainPlan {
     pub operators: Vec<String>,
     /// Hidden layer sizes.
     pub hidden: Vec<usize>,
+    /// Hidden layer sizes of the force-pattern network trained beside it (issue 14);
+    /// empty: none.
+    pub pattern_hidden: Vec<usize>,
     /// Seed of the initial weights.
     pub seed: u64,
     /// Optimiser settings.
@@ -160,6 +163,7 @@ pub fn train(
             validation_path_rmse_m: 0.0,
             baseline_path_rmse_m: 0.0,
         },
+        pattern: None,
     };
     let mut policy = Policy::new(card, mlp).map_err(model_error)?;
 
@@ -176,7 +180,113 @@ pub fn train(
     let n = validation.len() as f64;
     policy.card.training.validation_path_rmse_m = (model_sq / n).sqrt();
     policy.card.training.baseline_path_rmse_m = (baseline_sq / n).sqrt();
-    Ok(policy)
+    if plan.pattern_hidden.is_empty() {
+        return Ok(policy);
+    }
+    let input = policy.card.input.clone();
+    let (card, mlp) = train_pattern(&training, &validation, &input, plan)?;
+    policy.with_pattern(card, mlp).map_err(model_error)
+}
+
+/// The force-pattern network (issue 14): the same features → each cycle's estimated tip
+/// force over the normalised cut, trained on the same cycles as the trajectory, with the
+/// same optimiser settings (a seed of its own); the spread is the training cycles' RMS
+/// residual at each sample.
+fn train_pattern(
+    training: &[&Sample],
+    validation: &[&Sample],
+    input_norm: &Normalisation,
+    plan: &TrainPlan,
+) -> Result<(PatternCard, Mlp), LearnError> {
+    let model_error = |e: exc_policy::PolicyError| LearnError::Input(format!("pattern: {e}"));
+    let samples = training[0].force_n.len();
+    if !(2..=exc_policy::PATTERN_MAX_SAMPLES).contains(&samples) {
+        return Err(LearnError::Input(format!(
+            "{samples} force samples per cycle: 2..={} for a pattern",
+            exc_policy::PATTERN_MAX_SAMPLES
+        )));
+    }
+    if let Some(bad) = training
+        .iter()
+        .chain(validation)
+        .find(|s| s.force_n.len() != samples || s.force_n.iter().any(|f| !f.is_finite()))
+    {
+        return Err(LearnError::Input(format!(
+            "a cycle of {} has {} force samples (or a non-finite one); the others {samples}",
+            bad.file,
+            bad.force_n.len()
+        )));
+    }
+    let forces = |set: &[&Sample]| set.iter().map(|s| s.force_n.clone()).collect::<Vec<_>>();
+    let inputs = |set: &[&Sample]| {
+        set.iter()
+            .map(|s| input_norm.apply(&input_of(s)))
+            .collect::<Vec<_>>()
+    };
+    let train_y = forces(training);
+    let output = Normalisation::of(&train_y).map_err(model_error)?;
+    let normalised: Vec<Vec<f64>> = train_y.iter().map(|r| output.apply(r)).collect();
+    let n_in = input_norm.mean.len();
+    let tx = matrix(&inputs(training), n_in).map_err(model_error)?;
+    let ty = matrix(&normalised, samples).map_err(model_error)?;
+    let mut sizes = vec![n_in];
+    sizes.extend(&plan.pattern_hidden);
+    sizes.push(samples);
+    let seed = plan.seed.wrapping_add(1000);
+    let mut mlp = Mlp::new(&sizes, seed).map_err(model_error)?;
+    let settings = TrainSettings {
+        noise_seed: plan.settings.noise_seed.wrapping_add(1000),
+        ..plan.settings
+    };
+    let train_loss = mlp
+        .train(&tx, &ty, &settings, |_, _| {})
+        .map_err(model_error)?;
+    let predict = |s: &Sample| -> Result<Vec<f64>, LearnError> {
+        let out = mlp
+            .predict(&input_norm.apply(&input_of(s)))
+            .map_err(model_error)?;
+        Ok(output
+            .invert(&out)
+            .into_iter()
+            .map(|f| f.max(0.0))
+            .collect())
+    };
+    // Residuals: per sample over the training cycles (the spread), and overall.
+    let mut sq = vec![0.0; samples];
+    for s in training {
+        for (k, (p, f)) in predict(s)?.iter().zip(&s.force_n).enumerate() {
+            sq[k] += (p - f).powi(2);
+        }
+    }
+    let n = training.len() as f64;
+    let sd_n: Vec<f64> = sq.iter().map(|v| (v / n).sqrt()).collect();
+    let rms = |sum: f64, count: usize| (sum / (count * samples).max(1) as f64).sqrt();
+    let train_rmse_n = rms(sq.iter().sum(), training.len());
+    let (mut val_sq, mut base_sq) = (0.0, 0.0);
+    for s in validation {
+        for ((p, f), m) in predict(s)?.iter().zip(&s.force_n).zip(&output.mean) {
+            val_sq += (p - f).powi(2);
+            base_sq += (m - f).powi(2);
+        }
+    }
+    let card = PatternCard {
+        description: format!(
+            "MLP {sizes:?} (tanh): terrain features → the experts' estimated tip force at {samples} \
+             times over the normalised {NORMALISED_S} s cut from ground contact, trained with the \
+             trajectory on the same cycles; sd_n: their RMS residual per sample"
+        ),
+        weights: String::new(),
+        layers: sizes,
+        step_s: NORMALISED_S / (samples - 1) as f64,
+        output,
+        sd_n,
+        seed,
+        train_loss,
+        train_rmse_n,
+        validation_rmse_n: rms(val_sq, validation.len()),
+        baseline_validation_rmse_n: rms(base_sq, validation.len()),
+    };
+    Ok((card, mlp))
 }
 
 #[cfg(test)]
@@ -294,6 +404,14 @@ mod tests {
         assert!(plan.valid && plan.cycle == 3 && (plan.dims[1].start - (-1.0)).abs() < 1e-9);
     }
 
+    /// The demonstrations' terrains: slope (degrees) and name.
+    const TERRAINS: [(f64, &str); 4] = [
+        (0.0, "flat"),
+        (10.0, "slope-10"),
+        (20.0, "slope-20"),
+        (30.0, "slope-30"),
+    ];
+
     #[test]
     fn training_interpolates_a_held_out_slope_better_than_the_mean_cycle() {
         use rand::SeedableRng;
@@ -301,12 +419,7 @@ mod tests {
         let habits = crate::operator::OperatorClass::Expert.habits();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let mut samples = Vec::new();
-        for (slope, name) in [
-            (0.0, "flat"),
-            (10.0, "slope-10"),
-            (20.0, "slope-20"),
-            (30.0, "slope-30"),
-        ] {
+        for (slope, name) in TERRAINS {
             for _ in 0..8 {
                 let intent = CycleIntent::draw(&habits, &mut rng);
                 samples.push(sample_of_cut(&dmp, intent, slope, name));
@@ -316,6 +429,7 @@ mod tests {
             validation_terrains: vec!["slope-20".into()],
             operators: vec!["expert".into()],
             hidden: vec![32, 32],
+            pattern_hidden: Vec::new(),
             seed: 1,
             settings: TrainSettings {
                 epochs: 1500,
@@ -348,5 +462,84 @@ mod tests {
             t.validation_path_rmse_m < 0.8 * t.baseline_path_rmse_m,
             "{t:?}"
         );
+    }
+
+    #[test]
+    fn the_learned_pattern_reproduces_the_experts_mean_pattern_of_each_terrain() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let dmp = dmp();
+        let habits = crate::operator::OperatorClass::Expert.habits();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // Each terrain its own force over the cut (a flat cut pulls hardest), each cycle
+        // that shape scaled by a spread of 10 kN at its peak.
+        let spread = Normal::new(0.0, 10e3).unwrap();
+        let shape =
+            |k: usize| (std::f64::consts::PI * k as f64 / (PROFILE_SAMPLES - 1) as f64).sin();
+        let peak = |slope: f64| 140e3 - 2e3 * slope;
+        let mut samples = Vec::new();
+        for (slope, name) in TERRAINS {
+            for _ in 0..10 {
+                let mut s = sample_of_cut(&dmp, CycleIntent::draw(&habits, &mut rng), slope, name);
+                let amplitude = peak(slope) + spread.sample(&mut rng);
+                s.force_n = (0..PROFILE_SAMPLES).map(|k| amplitude * shape(k)).collect();
+                samples.push(s);
+            }
+        }
+        let plan = TrainPlan {
+            validation_terrains: vec!["slope-20".into()],
+            operators: vec!["expert".into()],
+            hidden: vec![8],
+            pattern_hidden: vec![16],
+            seed: 1,
+            settings: TrainSettings {
+                epochs: 1500,
+                learning_rate: 3e-3,
+                weight_decay: 1e-4,
+                report_every: 100,
+                input_noise_sd: 0.5,
+                noise_seed: 2,
+            },
+        };
+        let policy = train(&samples, &plan, &dmp, |_, _| {}).unwrap();
+        let card = policy.card.pattern.clone().unwrap();
+        println!(
+            "pattern: train RMSE {:.1} kN, held-out {:.1} kN (single mean pattern {:.1} kN)",
+            card.train_rmse_n / 1e3,
+            card.validation_rmse_n / 1e3,
+            card.baseline_validation_rmse_n / 1e3
+        );
+        // On each training terrain the predicted pattern is the experts' mean pattern
+        // there: within 6 kN RMS of it (that mean of 10 cycles is itself uncertain by
+        // 10/√10 ≈ 3 kN at the peak, and the training's input noise smooths between
+        // terrains), where adjacent terrains' means lie 14 kN RMS apart.
+        for name in ["flat", "slope-10", "slope-30"] {
+            let mine: Vec<&Sample> = samples.iter().filter(|s| s.terrain == name).collect();
+            let experts = crate::dataset::force_pattern(&mine);
+            let predicted = policy.predict_pattern(&input_of(mine[0])).unwrap().unwrap();
+            assert_eq!(predicted.len(), experts.len());
+            let rms = (predicted
+                .iter()
+                .zip(&experts)
+                .map(|(p, e)| {
+                    assert!((p.0 - e.0).abs() < 1e-9, "sampled at the experts' times");
+                    (p.1 - e.1).powi(2)
+                })
+                .sum::<f64>()
+                / experts.len() as f64)
+                .sqrt();
+            assert!(
+                rms < 6e3,
+                "{name}: {rms:.0} N from the experts' mean pattern"
+            );
+        }
+        // Between terrains it interpolates better than one mean over all, and its spread
+        // at the peak is the cycles' own (10 kN drawn), not the terrains' differences.
+        assert!(
+            card.validation_rmse_n < 0.7 * card.baseline_validation_rmse_n,
+            "{card:?}"
+        );
+        let peak_sd = card.sd_n[PROFILE_SAMPLES / 2];
+        assert!((6e3..14e3).contains(&peak_sd), "{peak_sd}");
     }
 }

@@ -42,8 +42,10 @@ fn sizes_and_alignment_are_as_documented() {
         "{}",
         size_of::<MachineState>()
     );
+    // A plan is published once a cycle (1 Hz buffers hold a few); its force pattern
+    // (2 × 256 samples) is most of it.
     assert!(
-        size_of::<NominalPlan>() <= 2048,
+        size_of::<NominalPlan>() <= 8192,
         "{}",
         size_of::<NominalPlan>()
     );

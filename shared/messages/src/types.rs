@@ -287,6 +287,28 @@ pub struct TerrainFeatures {
 /// Maximum Gaussian basis functions per DMP dimension.
 pub const DMP_MAX_BASIS: usize = 64;
 
+/// Maximum samples of a plan's force pattern: the planner's 131 (every 50 ms over the
+/// normalised 6.5 s cut) with room for a finer one.
+pub const PATTERN_MAX_SAMPLES: usize = 256;
+
+/// The force pattern a plan is to be dug with (issue 14): the experts' force predicted for
+/// the plan's terrain by the planner's model, over the normalised cut from ground contact,
+/// every `step_s`. Empty (no samples): the plan carries none and the controller follows
+/// its configured pattern.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("exc.PlanPattern")]
+pub struct PlanPattern {
+    /// Time between samples (s); sample k is at k · step_s after contact.
+    pub step_s: f64,
+    /// The experts' mean tip force at each sample (N).
+    pub mean_n: FixedVec<f64, PATTERN_MAX_SAMPLES>,
+    /// Their spread (standard deviation) around it (N), as many as `mean_n`.
+    pub sd_n: FixedVec<f64, PATTERN_MAX_SAMPLES>,
+}
+
 /// Bucket-tip configuration q = [p_x, p_z, φ] in the machine frame (thesis §2.2).
 #[repr(C)]
 #[derive(
@@ -342,6 +364,9 @@ pub struct NominalPlan {
     pub trajectory_slope_rad: f64,
     /// θ_slope of eq. 3.2: slope of the terrain the plan was made for.
     pub terrain_slope_rad: f64,
+    /// The force pattern predicted with the plan (empty when the planner has none).
+    #[serde(default)]
+    pub pattern: PlanPattern,
 }
 
 /// Joint references for the machine's servo, one per 1 ms step (controller output).

@@ -476,14 +476,17 @@ impl PatternSet {
     }
 }
 
-/// The pattern a controller follows: one for every plan (the thesis's), or the one of
-/// each plan's terrain.
+/// The pattern a controller follows: one for every plan (the thesis's), the one of each
+/// plan's terrain, or the one each plan carries.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Patterns {
     /// The same pattern for every plan.
     Single(ForcePattern),
     /// The pattern of the plan's terrain slope.
     ByTerrain(PatternSet),
+    /// The pattern the planner's model predicted with the plan (issue 14); this one for a
+    /// plan that carries none.
+    FromPlan(ForcePattern),
 }
 
 impl From<ForcePattern> for Patterns {
@@ -496,7 +499,7 @@ impl Patterns {
     /// The pattern for a plan made for ground of `slope_rad`.
     pub fn for_slope(&self, slope_rad: f64) -> ForcePattern {
         match self {
-            Patterns::Single(p) => p.clone(),
+            Patterns::Single(p) | Patterns::FromPlan(p) => p.clone(),
             Patterns::ByTerrain(set) => set.for_slope(slope_rad),
         }
     }

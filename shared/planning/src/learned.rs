@@ -1,12 +1,16 @@
 //! The learned planner as a component (the planner process and `exc experiments` both
 //! use it): the latest terrain features → the model → the cycle's plan, placed on the
-//! ground the features describe; an invalid plan with the reason when there is none.
+//! ground the features describe, with the force pattern the model predicts for the same
+//! features (issue 14) when it has one; an invalid plan with the reason when there is none.
 
 use exc_dmp::DmpConfig;
-use exc_messages::{Header, Name, NominalPlan, TerrainFeatures};
+use exc_messages::{FixedVec, Header, Name, NominalPlan, PlanPattern, TerrainFeatures};
 use exc_policy::{Policy, Surface};
 
 use crate::path::{input_of_features, plan_of, surface_of};
+
+// A plan carries every sample a model may predict.
+const _: () = assert!(exc_policy::PATTERN_MAX_SAMPLES == exc_messages::PATTERN_MAX_SAMPLES);
 
 /// A documented bias of the features handed to the model (DESIGN §9 wrong-terrain).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -90,9 +94,18 @@ impl LearnedPlanner {
             }
             Some(f) => f,
         };
-        let params = match self.policy.predict(&input_of_features(features)) {
+        let input = input_of_features(features);
+        let params = match self.policy.predict(&input) {
             Ok(p) => p,
             Err(e) => return invalid(&format!("model: {e}")),
+        };
+        let pattern = match self.policy.predict_pattern(&input) {
+            Ok(Some(p)) => match plan_pattern(&p) {
+                Ok(p) => p,
+                Err(e) => return invalid(&format!("model's pattern: {e}")),
+            },
+            Ok(None) => PlanPattern::default(),
+            Err(e) => return invalid(&format!("model's pattern: {e}")),
         };
         let surface = surface_of(features);
         if let Some(first) = &self.first {
@@ -116,8 +129,21 @@ impl LearnedPlanner {
             header,
             cycle,
         )
+        .map(|plan| NominalPlan { pattern, ..plan })
         .unwrap_or_else(|e| invalid(&format!("plan: {e}")))
     }
+}
+
+/// A predicted pattern (evenly spaced from 0) as a plan carries it.
+fn plan_pattern(p: &[(f64, f64, f64)]) -> Result<PlanPattern, String> {
+    let step_s = p.get(1).map_or(0.0, |s| s.0);
+    let mean: Vec<f64> = p.iter().map(|s| s.1).collect();
+    let sd: Vec<f64> = p.iter().map(|s| s.2).collect();
+    Ok(PlanPattern {
+        step_s,
+        mean_n: FixedVec::from_slice(&mean).map_err(|e| e.to_string())?,
+        sd_n: FixedVec::from_slice(&sd).map_err(|e| e.to_string())?,
+    })
 }
 
 #[cfg(test)]
@@ -148,5 +174,49 @@ mod tests {
         }
         .apply(&features);
         assert!((tilted.line_slope.atan() - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_shipped_model_s_plans_carry_the_pattern_of_their_terrain() {
+        let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let policy = Policy::load(&config.join("planner/model.toml")).unwrap();
+        let dmp = DmpConfig::load(&config.join("dmp.toml")).unwrap();
+        let mut planner = LearnedPlanner::new(policy, dmp, FeatureBias::default(), 5.0);
+        let ground = |slope_deg: f64| {
+            let slope_rad = f64::to_radians(slope_deg);
+            TerrainFeatures {
+                valid: true,
+                slope_rad,
+                line_slope: slope_rad.tan(),
+                line_offset_m: -2.0,
+                max_depth_m: 0.0,
+                gaussian_sigma_m: 1.0,
+                gaussian_center_m: 7.0,
+                ..Default::default()
+            }
+        };
+        let mut peaks = Vec::new();
+        for slope_deg in [0.0, 30.0] {
+            planner.observe(&ground(slope_deg));
+            let plan = planner.plan(1, &NominalPlan::default());
+            assert!(plan.valid, "{}", plan.invalid_reason.as_str());
+            let p = &plan.pattern;
+            // Every 50 ms over the normalised 6.5 s cut, as the experts' patterns.
+            assert_eq!((p.mean_n.len(), p.sd_n.len()), (131, 131));
+            assert!((p.step_s - 0.05).abs() < 1e-9, "{}", p.step_s);
+            let peak = p.mean_n.as_slice().iter().copied().fold(0.0, f64::max);
+            let sd = p.sd_n.as_slice()[65];
+            println!(
+                "{slope_deg}°: peak {:.0} kN, mid-cut sd {:.0} kN",
+                peak / 1e3,
+                sd / 1e3
+            );
+            assert!((60e3..250e3).contains(&peak), "{peak}");
+            assert!(sd > 1e3 && sd < 0.5 * peak, "{sd}");
+            peaks.push(peak);
+        }
+        // The experts pull harder on flat ground than up a 30° slope (patterns.toml:
+        // 135 kN against ≈ 100 kN at the peak).
+        assert!(peaks[0] > peaks[1] + 10e3, "{peaks:?}");
     }
 }

@@ -7,6 +7,11 @@
 //! layer sizes, the input and output normalisation, the feature definitions, the DMP
 //! settings the weights belong to and how it was trained. Loading checks that they
 //! agree, and [`Policy::check_dmp`] that the planner's DMP settings are the same.
+//!
+//! A model may carry a second, smaller network trained with it on the same cycles (issue
+//! 14): the force pattern the plan is to be dug with — the experts' tip force over the
+//! normalised cut for the terrain the features describe — and their spread around it.
+//! Its weights are a file of their own, named by the card's `[pattern]` section.
 
 pub mod mlp;
 
@@ -215,6 +220,38 @@ pub struct TrainingCard {
     pub baseline_path_rmse_m: f64,
 }
 
+/// The force-pattern network of a model (issue 14): the same inputs (normalised as the
+/// card's `input`) → the experts' estimated tip force at `samples` times `step_s` apart
+/// over the normalised cut from ground contact.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatternCard {
+    /// What the network is.
+    pub description: String,
+    /// Its weights file, relative to the card.
+    pub weights: String,
+    /// Layer sizes: inputs, hidden…, one output per pattern sample.
+    pub layers: Vec<usize>,
+    /// Time between pattern samples (s).
+    pub step_s: f64,
+    /// Output normalisation (N per sample).
+    pub output: Normalisation,
+    /// The experts' spread around the prediction at each sample (N): the RMS residual of
+    /// the training cycles' force.
+    pub sd_n: Vec<f64>,
+    /// Seed of the initial weights.
+    pub seed: u64,
+    /// Final training loss (MSE of the normalised outputs).
+    pub train_loss: f64,
+    /// RMS (N) over the training cycles and samples of prediction − the cycle's force.
+    pub train_rmse_n: f64,
+    /// The same on the held-out terrains.
+    pub validation_rmse_n: f64,
+    /// The same for the single mean pattern of the training cycles (the thesis's), the
+    /// baseline that ignores the terrain.
+    pub baseline_validation_rmse_n: f64,
+}
+
 /// The TOML card next to the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -237,6 +274,9 @@ pub struct ModelCard {
     pub dmp: DmpCard,
     /// Training record.
     pub training: TrainingCard,
+    /// The force-pattern network, when the model has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pattern: Option<PatternCard>,
 }
 
 /// A loaded model.
@@ -245,7 +285,15 @@ pub struct Policy {
     /// Its card.
     pub card: ModelCard,
     mlp: Mlp,
+    pattern: Option<Mlp>,
 }
+
+/// A force pattern as the model predicts it: (time after contact s, mean N, sd N).
+pub type PredictedPattern = Vec<(f64, f64, f64)>;
+
+/// The most pattern samples a model may predict (exc-messages `PATTERN_MAX_SAMPLES`: a
+/// plan carries them).
+pub const PATTERN_MAX_SAMPLES: usize = 256;
 
 impl Policy {
     /// A policy of a trained network and its card.
@@ -258,7 +306,31 @@ impl Policy {
                 card.layers
             )));
         }
-        Ok(Self { card, mlp })
+        if card.pattern.is_some() {
+            return Err(PolicyError::Card(
+                "the card has a [pattern] section but no pattern network was given".into(),
+            ));
+        }
+        Ok(Self {
+            card,
+            mlp,
+            pattern: None,
+        })
+    }
+
+    /// The same model with the force-pattern network `mlp` described by `card`.
+    pub fn with_pattern(mut self, card: PatternCard, mlp: Mlp) -> Result<Self, PolicyError> {
+        check_pattern_card(&card, self.card.layers[0]).map_err(PolicyError::Card)?;
+        if mlp.sizes() != card.layers {
+            return Err(PolicyError::Shape(format!(
+                "the pattern network's layers {:?} are not the card's {:?}",
+                mlp.sizes(),
+                card.layers
+            )));
+        }
+        self.card.pattern = Some(card);
+        self.pattern = Some(mlp);
+        Ok(self)
     }
 
     fn check_card(card: &ModelCard) -> Result<(), String> {
@@ -328,6 +400,9 @@ impl Policy {
         }
         card.input.check("input", *first)?;
         card.output.check("output", *last)?;
+        if let Some(p) = &card.pattern {
+            check_pattern_card(p, *first).map_err(|e| format!("[pattern]: {e}"))?;
+        }
         Ok(())
     }
 
@@ -341,12 +416,25 @@ impl Policy {
         Self::check_card(&card).map_err(|e| PolicyError::Card(format!("{origin}: {e}")))?;
         let weights = weights_path(path, &card.weights);
         let mlp = Mlp::load(&weights, &card.layers)?;
-        Ok(Self { card, mlp })
+        let pattern = match &card.pattern {
+            Some(p) => Some(Mlp::load(&weights_path(path, &p.weights), &p.layers)?),
+            None => None,
+        };
+        Ok(Self { card, mlp, pattern })
     }
 
     /// Writes the card to `path` and the weights next to it, as the card names them.
     pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
         self.mlp.save(&weights_path(path, &self.card.weights))?;
+        if let (Some(card), Some(mlp)) = (&self.card.pattern, &self.pattern) {
+            if card.weights == self.card.weights {
+                return Err(PolicyError::Card(format!(
+                    "the pattern network's weights file `{}` is the trajectory's",
+                    card.weights
+                )));
+            }
+            mlp.save(&weights_path(path, &card.weights))?;
+        }
         let text = toml::to_string(&self.card).map_err(|e| PolicyError::Card(e.to_string()))?;
         let header = "# The learned planner's model card (exc train): layer sizes, normalisation,\n\
                       # the DMP settings and the training record. The weights are in the\n\
@@ -382,6 +470,88 @@ impl Policy {
         let out = self.mlp.predict(&self.card.input.apply(input))?;
         CycleParameters::from_vector(&self.card.output.invert(&out), self.card.dmp.basis)
     }
+
+    /// The force pattern for the features `input`, when the model has a pattern network:
+    /// the predicted mean (never below 0: a force magnitude) and the experts' spread.
+    pub fn predict_pattern(&self, input: &[f64]) -> Result<Option<PredictedPattern>, PolicyError> {
+        let (Some(card), Some(mlp)) = (&self.card.pattern, &self.pattern) else {
+            return Ok(None);
+        };
+        if input.len() != INPUTS.len() || input.iter().any(|v| !v.is_finite()) {
+            return Err(PolicyError::Shape(format!(
+                "features {input:?}: {} finite values expected",
+                INPUTS.len()
+            )));
+        }
+        let mean = card
+            .output
+            .invert(&mlp.predict(&self.card.input.apply(input))?);
+        Ok(Some(
+            mean.iter()
+                .zip(&card.sd_n)
+                .enumerate()
+                .map(|(k, (m, sd))| (k as f64 * card.step_s, m.max(0.0), *sd))
+                .collect(),
+        ))
+    }
+}
+
+fn check_pattern_card(card: &PatternCard, inputs: usize) -> Result<(), String> {
+    let (Some(first), Some(last)) = (card.layers.first(), card.layers.last()) else {
+        return Err("no layers".into());
+    };
+    if card.layers.len() < 2 || card.layers.iter().any(|&n| n == 0 || n > 1 << 16) {
+        return Err(format!(
+            "layers {:?}: inputs and outputs, sizes in 1..=65536",
+            card.layers
+        ));
+    }
+    if *first != inputs {
+        return Err(format!(
+            "{first} inputs; the trajectory network has {inputs}"
+        ));
+    }
+    if !(2..=PATTERN_MAX_SAMPLES).contains(last) {
+        return Err(format!(
+            "{last} pattern samples: 2..={PATTERN_MAX_SAMPLES} (a plan carries at most {PATTERN_MAX_SAMPLES})"
+        ));
+    }
+    if !(card.step_s.is_finite() && card.step_s > 0.0 && card.step_s * (*last - 1) as f64 <= 100.0)
+    {
+        return Err(format!(
+            "`step_s` = {}: positive, the pattern at most 100 s long (config/dmp.toml's τ range)",
+            card.step_s
+        ));
+    }
+    card.output.check("output", *last)?;
+    if card.sd_n.len() != *last || card.sd_n.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(format!(
+            "`sd_n`: {} values, finite and ≥ 0, one per output ({last})",
+            card.sd_n.len()
+        ));
+    }
+    // A record, but one `exc train` could have written: a normalised loss below 1e6 (as
+    // the trajectory's), forces below 10 MN (exc-modulator's largest pattern force).
+    for (key, value, below) in [
+        ("train_loss", card.train_loss, 1e6),
+        ("train_rmse_n", card.train_rmse_n, 1e7),
+        ("validation_rmse_n", card.validation_rmse_n, 1e7),
+        (
+            "baseline_validation_rmse_n",
+            card.baseline_validation_rmse_n,
+            1e7,
+        ),
+    ] {
+        if !(value.is_finite() && (0.0..below).contains(&value)) {
+            return Err(format!(
+                "`{key}` = {value}: must be finite, in [0, {below:e})"
+            ));
+        }
+    }
+    if let Some(v) = card.sd_n.iter().find(|v| **v >= 1e7) {
+        return Err(format!("`sd_n` holds {v}: a spread below 10 MN"));
+    }
+    Ok(())
 }
 
 fn weights_path(card: &Path, weights: &str) -> PathBuf {
@@ -441,7 +611,65 @@ mod tests {
                 alpha_s: 4.6,
             },
             training: TrainingCard::default(),
+            pattern: None,
         }
+    }
+
+    fn pattern_card(samples: usize) -> PatternCard {
+        PatternCard {
+            description: "test".into(),
+            weights: "p.safetensors".into(),
+            layers: vec![2, 3, samples],
+            step_s: 0.5,
+            output: Normalisation {
+                mean: vec![50e3; samples],
+                sd: vec![10e3; samples],
+            },
+            sd_n: vec![15e3; samples],
+            seed: 2,
+            train_loss: 0.1,
+            train_rmse_n: 1.0,
+            validation_rmse_n: 2.0,
+            baseline_validation_rmse_n: 3.0,
+        }
+    }
+
+    #[test]
+    fn a_pattern_network_is_saved_loaded_and_checked_with_its_model() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.toml");
+        let plain = Policy::new(card(3), Mlp::new(&[2, 4, 15], 9).unwrap()).unwrap();
+        assert_eq!(plain.predict_pattern(&[0.2, -0.1]).unwrap(), None);
+        let policy = plain
+            .with_pattern(pattern_card(5), Mlp::new(&[2, 3, 5], 4).unwrap())
+            .unwrap();
+        policy.save(&path).unwrap();
+        let back = Policy::load(&path).unwrap();
+        let (a, b) = (
+            policy.predict_pattern(&[0.2, -0.1]).unwrap().unwrap(),
+            back.predict_pattern(&[0.2, -0.1]).unwrap().unwrap(),
+        );
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 5);
+        assert_eq!(a[4].0, 2.0);
+        assert!(a.iter().all(|(_, m, sd)| *m >= 0.0 && *sd == 15e3));
+        assert!(policy.predict_pattern(&[f64::NAN, 0.0]).is_err());
+        // A spread per sample that does not match the outputs is refused at load.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bad = text.replacen("sd_n = [15000.0, ", "sd_n = [", 1);
+        assert_ne!(bad, text);
+        std::fs::write(&path, bad).unwrap();
+        let err = Policy::load(&path).unwrap_err().to_string();
+        assert!(err.contains("[pattern]") && err.contains("sd_n"), "{err}");
+        // More samples than a plan carries.
+        let mut big = pattern_card(PATTERN_MAX_SAMPLES + 1);
+        big.layers = vec![2, 3, PATTERN_MAX_SAMPLES + 1];
+        let plain = Policy::new(card(3), Mlp::new(&[2, 4, 15], 9).unwrap()).unwrap();
+        assert!(
+            plain
+                .with_pattern(big, Mlp::new(&[2, 3, PATTERN_MAX_SAMPLES + 1], 4).unwrap())
+                .is_err()
+        );
     }
 
     #[test]

@@ -1,7 +1,9 @@
 //! `exc train --dataset DIR --out FILE.safetensors`: behaviour cloning of the dataset's
 //! cycles (DESIGN §7): the MLP from terrain features to the cycle's DMP, trained with a
 //! held-out set of terrains; writes the weights and, next to them, the model card
-//! (`FILE.toml`) the planner loads.
+//! (`FILE.toml`) the planner loads. Beside it, on the same cycles, the force-pattern
+//! network (issue 14): the experts' force over the cut for the features, which the plan
+//! carries to the controller (`FILE-pattern.safetensors`, the card's `[pattern]`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -44,6 +46,12 @@ pub struct Args {
     /// Hidden layer sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "32,32")]
     hidden: Vec<usize>,
+    /// Hidden layer sizes of the force-pattern network, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "16,16")]
+    pattern_hidden: Vec<usize>,
+    /// Train no force-pattern network (plans then carry no pattern).
+    #[arg(long)]
+    no_pattern: bool,
     /// Terrains held out of training to validate on, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "slope-20")]
     validation_terrains: Vec<String>,
@@ -100,6 +108,14 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     if args.hidden.is_empty() || args.hidden.iter().any(|h| !(1..=4096).contains(h)) {
         return Err(InputError(format!("--hidden {:?}: sizes in 1..=4096", args.hidden)).into());
     }
+    if args.pattern_hidden.is_empty() || args.pattern_hidden.iter().any(|h| !(1..=4096).contains(h))
+    {
+        return Err(InputError(format!(
+            "--pattern-hidden {:?}: sizes in 1..=4096",
+            args.pattern_hidden
+        ))
+        .into());
+    }
     if args.out.extension().is_none_or(|e| e != "safetensors") {
         return Err(
             InputError(format!("--out {}: a .safetensors file", args.out.display())).into(),
@@ -137,6 +153,11 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         validation_terrains: args.validation_terrains.clone(),
         operators: args.operators.clone(),
         hidden: args.hidden.clone(),
+        pattern_hidden: if args.no_pattern {
+            Vec::new()
+        } else {
+            args.pattern_hidden.clone()
+        },
         seed: args.seed,
         settings: TrainSettings {
             epochs: args.epochs,
@@ -179,6 +200,14 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    if let Some(p) = policy.card.pattern.as_mut() {
+        let stem = args
+            .out
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        p.weights = format!("{stem}-pattern.safetensors");
+    }
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .map_err(|e| InputError(format!("cannot create {}: {e}", dir.display())))?;
@@ -193,7 +222,11 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
                    "validation_samples": t.validation_samples, "train_loss": t.train_loss,
                    "validation_loss": t.validation_loss,
                    "validation_path_rmse_m": t.validation_path_rmse_m,
-                   "baseline_path_rmse_m": t.baseline_path_rmse_m})
+                   "baseline_path_rmse_m": t.baseline_path_rmse_m,
+                   "pattern": policy.card.pattern.as_ref().map(|p| json!({
+                       "train_rmse_n": p.train_rmse_n,
+                       "validation_rmse_n": p.validation_rmse_n,
+                       "baseline_validation_rmse_n": p.baseline_validation_rmse_n}))})
         );
     } else {
         println!(
@@ -209,6 +242,15 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             "loss (normalised MSE): train {:.4}, validation {:.4}; held-out tip path RMSE {:.3} m (mean training cycle: {:.3} m)",
             t.train_loss, t.validation_loss, t.validation_path_rmse_m, t.baseline_path_rmse_m
         );
+        if let Some(p) = &policy.card.pattern {
+            println!(
+                "force pattern: train RMSE {:.1} kN; held-out {:.1} kN (the single mean pattern: {:.1} kN) → {}",
+                p.train_rmse_n / 1e3,
+                p.validation_rmse_n / 1e3,
+                p.baseline_validation_rmse_n / 1e3,
+                p.weights
+            );
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
