@@ -162,6 +162,48 @@ impl MessageKey for MessageHandle {
     }
 }
 
+/// A signal of one message of one [`Dbc`], resolved once ([`Dbc::signal_handle`]) so that
+/// encoding skips the name lookup. Only meaningful for the `Dbc` that gave it out; used
+/// with another message it is refused as an unknown signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SignalHandle {
+    message: u16,
+    signal: u8,
+}
+
+/// How [`Dbc::encode`] is told which signal: by name (`&str`) or by [`SignalHandle`].
+pub trait SignalKey {
+    /// The signal's position in `m`'s [`Message::signals`], `m` being message `handle`.
+    fn index_in(&self, handle: MessageHandle, m: &Message) -> Option<usize>;
+    /// The signal as named in errors.
+    fn describe(&self, handle: MessageHandle, m: &Message) -> String;
+}
+
+impl SignalKey for &str {
+    fn index_in(&self, _: MessageHandle, m: &Message) -> Option<usize> {
+        m.signal_index(self)
+    }
+    fn describe(&self, _: MessageHandle, _: &Message) -> String {
+        self.to_string()
+    }
+}
+
+impl SignalKey for SignalHandle {
+    fn index_in(&self, handle: MessageHandle, m: &Message) -> Option<usize> {
+        let index = usize::from(self.signal);
+        (self.message == handle.0 && index < m.signals.len()).then_some(index)
+    }
+    fn describe(&self, handle: MessageHandle, m: &Message) -> String {
+        match m.signals.get(usize::from(self.signal)) {
+            Some(s) if self.message == handle.0 => s.name.to_string(),
+            _ => format!(
+                "handle {}:{} (of another message)",
+                self.message, self.signal
+            ),
+        }
+    }
+}
+
 /// A decoded frame: its message, counter and every signal's physical value. Holds no
 /// heap memory; values are indexed like [`Message::signals`].
 #[derive(Debug, Clone)]
@@ -275,6 +317,25 @@ impl Dbc {
             .ok_or_else(|| CanError::UnknownMessage(name.to_string()))
     }
 
+    /// The signal `name` of the message `message`, resolved for [`Dbc::encode`].
+    pub fn signal_handle(
+        &self,
+        message: MessageHandle,
+        name: &str,
+    ) -> Result<SignalHandle, CanError> {
+        let (_, m) = message.resolve(self)?;
+        m.signal_index(name)
+            // At most MAX_SIGNALS = 64 signals: `build` refuses more.
+            .map(|i| SignalHandle {
+                message: message.0,
+                signal: i as u8,
+            })
+            .ok_or_else(|| CanError::UnknownSignal {
+                message: m.name.clone(),
+                signal: name.to_string(),
+            })
+    }
+
     /// The message a handle stands for.
     pub fn get(&self, handle: MessageHandle) -> Option<&Message> {
         self.messages.get(handle.index())
@@ -297,21 +358,22 @@ impl Dbc {
     /// rounded to the nearest raw step and must lie in the signal's `[min, max]`
     /// (NaN never does). `counter` is taken modulo the counter's range (2^4 here), so a
     /// free-running `u8` works. The checksum is computed last, over the finished frame.
-    pub fn encode(
+    pub fn encode<S: SignalKey>(
         &self,
         message: impl MessageKey,
-        values: &[(&str, f64)],
+        values: &[(S, f64)],
         counter: u8,
     ) -> Result<CanFrame, CanError> {
-        let (_, m) = message.resolve(self)?;
+        let (handle, m) = message.resolve(self)?;
         let mut data = [0u8; 8];
         let mut given = 0u64;
-        for &(name, value) in values {
-            let index = m
-                .signal_index(name)
+        for (key, value) in values {
+            let value = *value;
+            let index = key
+                .index_in(handle, m)
                 .ok_or_else(|| CanError::UnknownSignal {
                     message: m.name.clone(),
-                    signal: name.to_string(),
+                    signal: key.describe(handle, m),
                 })?;
             let signal = &m.signals[index];
             if index == m.counter || index == m.checksum {

@@ -69,6 +69,7 @@ pub use actuator::{
 pub use counter::{CounterCheck, CounterChecks, CounterStatus, ErrorWindow};
 pub use dbc::{
     CHECKSUM_SIGNAL, COUNTER_SIGNAL, Dbc, Decoded, MAX_SIGNALS, Message, MessageHandle, MessageKey,
+    SignalHandle, SignalKey,
 };
 pub use error::{CanError, DbcError};
 pub use gate::{DriverConfig, DriverConfigError, DriverGate, GateStats, Send};

@@ -279,7 +279,13 @@ impl Signal {
     /// Physical value of a raw value.
     #[inline]
     pub(crate) fn physical(&self, raw: i128) -> f64 {
-        raw as f64 * self.factor + self.offset
+        // The same value either way; i64 → f64 is one instruction, i128 → f64 a library
+        // call (only an unsigned 64-bit raw value above i64::MAX needs it).
+        let raw = match i64::try_from(raw) {
+            Ok(raw) => raw as f64,
+            Err(_) => raw as f64,
+        };
+        raw * self.factor + self.offset
     }
 
     /// Raw value of a physical one, or `None` when outside `[min, max]` (or NaN).
@@ -289,8 +295,15 @@ impl Signal {
             return None;
         }
         let raw = ((physical - self.offset) / self.factor).round();
-        // Float-to-int `as` saturates; the clamp only absorbs rounding at the ends.
-        Some((raw as i128).clamp(self.raw_min, self.raw_max))
+        // Float-to-int `as` saturates; the clamp only absorbs rounding at the ends. `raw` is
+        // an integer: within ±9e18 it converts through i64 exactly (one instruction, where
+        // f64 → i128 is a library call).
+        let raw = if raw.abs() < 9e18 {
+            i128::from(raw as i64)
+        } else {
+            raw as i128
+        };
+        Some(raw.clamp(self.raw_min, self.raw_max))
     }
 
     /// Writes a raw value (two's complement truncated to `size` bits) into `data`.

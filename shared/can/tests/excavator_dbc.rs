@@ -3,7 +3,7 @@
 
 use exc_can::crc::crc8_sae_j1850;
 use exc_can::excavator::{self, J1939Id, signal};
-use exc_can::{ByteOrder, CanError, CounterChecks, CounterStatus, Dbc, Message};
+use exc_can::{ByteOrder, CanError, CounterChecks, CounterStatus, Dbc, Message, SignalHandle};
 use exc_messages::CanFrame;
 
 const DBC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/excavator.dbc");
@@ -445,7 +445,7 @@ fn encode_errors_name_the_signal() {
         Err(CanError::UnknownSignal { signal, .. }) if signal == "Temperature"
     ));
     assert_eq!(
-        dbc.encode("ImuStick", &[], 0),
+        dbc.encode("ImuStick", &[] as &[(&str, f64)], 0),
         Err(CanError::UnknownMessage("ImuStick".to_string()))
     );
 }
@@ -548,4 +548,36 @@ fn frames_match_cantools() {
             );
         }
     }
+}
+
+#[test]
+fn signals_resolved_once_encode_the_same_frames_as_their_names() {
+    let dbc = dbc();
+    for m in dbc.messages() {
+        let handle = dbc.handle(m.name()).unwrap();
+        let named = middle_values(m);
+        let resolved: Vec<(SignalHandle, f64)> = named
+            .iter()
+            .map(|(name, v)| (dbc.signal_handle(handle, name).unwrap(), *v))
+            .collect();
+        assert_eq!(
+            dbc.encode(handle, &resolved, 5).unwrap(),
+            dbc.encode(m.name(), &named, 5).unwrap(),
+            "{}",
+            m.name()
+        );
+    }
+    // A handle is its message's: with another message it is an unknown signal, named.
+    let [a, b] = [excavator::IMU_BOOM, excavator::IMU_ARM].map(|n| dbc.handle(n).unwrap());
+    let angle = dbc.signal_handle(a, signal::ANGLE).unwrap();
+    let rate = dbc.signal_handle(b, signal::RATE).unwrap();
+    let err = dbc.encode(b, &[(angle, 0.1), (rate, 0.0)], 0).unwrap_err();
+    assert!(
+        matches!(&err, CanError::UnknownSignal { signal, .. } if signal.contains("another message")),
+        "{err}"
+    );
+    assert!(matches!(
+        dbc.signal_handle(a, "NoSuch"),
+        Err(CanError::UnknownSignal { .. })
+    ));
 }

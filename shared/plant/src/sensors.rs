@@ -48,7 +48,7 @@
 use std::f64::consts::{SQRT_2, TAU};
 
 use exc_can::excavator::{self, signal};
-use exc_can::{CanError, Dbc, DbcError, MessageHandle};
+use exc_can::{CanError, Dbc, DbcError, MessageHandle, SignalHandle, SignalKey};
 use exc_messages::{CAN_BATCH_CAPACITY, CanFrame, CanFrameBatch, GnssPose};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -175,17 +175,22 @@ impl Bounds {
 struct PairMessage {
     name: &'static str,
     handle: MessageHandle,
-    signals: [&'static str; 2],
+    signals: [SignalHandle; 2],
     bounds: [Bounds; 2],
     counter: u8,
 }
 
 impl PairMessage {
     fn new(dbc: &Dbc, name: &'static str, signals: [&'static str; 2]) -> Result<Self, SensorError> {
+        let handle = dbc.handle(name).map_err(|e| unknown(dbc, name, e))?;
+        let signal = |s: &str| {
+            dbc.signal_handle(handle, s)
+                .map_err(|e| unknown(dbc, name, e))
+        };
         Ok(Self {
             name,
-            handle: dbc.handle(name).map_err(|e| unknown(dbc, name, e))?,
-            signals,
+            handle,
+            signals: [signal(signals[0])?, signal(signals[1])?],
             bounds: [
                 Bounds::of(dbc, name, signals[0])?,
                 Bounds::of(dbc, name, signals[1])?,
@@ -452,12 +457,12 @@ impl SensorModel {
     }
 }
 
-fn encode(
+fn encode<S: SignalKey>(
     dbc: &Dbc,
     step: u64,
     message: &'static str,
     handle: MessageHandle,
-    values: &[(&str, f64)],
+    values: &[(S, f64)],
     counter: u8,
 ) -> Result<CanFrame, SensorError> {
     dbc.encode(handle, values, counter)
