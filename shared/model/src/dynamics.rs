@@ -15,6 +15,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::Joint;
 use crate::params::{LinkParams, MachineParams};
+use crate::posture::{LinkAngles, Posture, SinCos};
 
 /// Inertial parameters of one link in its own frame (origin at its proximal pin, "along"
 /// towards the next pin or the tip, "across" 90° counter-clockwise from it).
@@ -269,15 +270,14 @@ impl ArmDynamics {
     }
 
     /// N(φ) in absolute angles and its partials along θ2 and θ3 (∂/∂θ1 = 0).
-    fn absolute_inertia(&self, theta: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+    fn absolute_inertia(&self, posture: &Posture) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
         let t = &self.terms;
-        // φ_l − φ_k for (1,2), (1,3), (2,3).
-        let deltas = [theta[1], theta[1] + theta[2], theta[2]];
         let mut off = [0.0; 3];
         let mut doff = [0.0; 3];
         for i in 0..3 {
             let (p, q) = t.pq[i];
-            let (s, c) = deltas[i].sin_cos();
+            // φ_l − φ_k for (1,2), (1,3), (2,3).
+            let SinCos { sin: s, cos: c } = posture.relative[i];
             off[i] = p * c + q * s;
             doff[i] = -p * s + q * c;
         }
@@ -292,7 +292,7 @@ impl ArmDynamics {
 
     /// Mass (inertia) matrix M(θ), symmetric positive definite (kg·m²).
     pub fn mass_matrix(&self, theta: &Vector3<f64>) -> Matrix3<f64> {
-        let (n, _, _) = self.absolute_inertia(theta);
+        let (n, _, _) = self.absolute_inertia(&Posture::new(theta));
         S.transpose() * n * S
     }
 
@@ -318,7 +318,7 @@ impl ArmDynamics {
     /// C_kj = Σ_i ½(∂M_kj/∂θ_i + ∂M_ki/∂θ_j − ∂M_ij/∂θ_k) θ̇_i, so Ṁ − 2C is skew-symmetric
     /// (kg·m²/s).
     pub fn coriolis_matrix(&self, theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> Matrix3<f64> {
-        let (_, dn2, dn3) = self.absolute_inertia(theta);
+        let (_, dn2, dn3) = self.absolute_inertia(&Posture::new(theta));
         Self::coriolis_of(&Self::mass_matrix_partials_of(&dn2, &dn3), theta_dot)
     }
 
@@ -330,7 +330,16 @@ impl ArmDynamics {
         theta: &Vector3<f64>,
         theta_dot: &Vector3<f64>,
     ) -> (Matrix3<f64>, Matrix3<f64>) {
-        let (n, dn2, dn3) = self.absolute_inertia(theta);
+        self.mass_and_coriolis_at(&Posture::new(theta), theta_dot)
+    }
+
+    /// [`Self::mass_and_coriolis`] at a [`Posture`].
+    pub fn mass_and_coriolis_at(
+        &self,
+        posture: &Posture,
+        theta_dot: &Vector3<f64>,
+    ) -> (Matrix3<f64>, Matrix3<f64>) {
+        let (n, dn2, dn3) = self.absolute_inertia(posture);
         let mass = S.transpose() * n * S;
         let coriolis = Self::coriolis_of(&Self::mass_matrix_partials_of(&dn2, &dn3), theta_dot);
         (mass, coriolis)
@@ -338,11 +347,16 @@ impl ArmDynamics {
 
     /// Every term of eq. 2.1 at (θ, θ̇), computed once for the steps that share them.
     pub fn at(&self, theta: &Vector3<f64>, theta_dot: &Vector3<f64>) -> DynamicsAt {
-        let (mass, coriolis) = self.mass_and_coriolis(theta, theta_dot);
+        self.at_posture(&Posture::new(theta), theta_dot)
+    }
+
+    /// [`Self::at`] at a [`Posture`].
+    pub fn at_posture(&self, posture: &Posture, theta_dot: &Vector3<f64>) -> DynamicsAt {
+        let (mass, coriolis) = self.mass_and_coriolis_at(posture, theta_dot);
         DynamicsAt {
             mass,
             coriolis,
-            gravity: self.gravity_torque(theta),
+            gravity: self.gravity_torque_of(&posture.links),
             friction: self.friction_torque(theta_dot),
         }
     }
@@ -350,10 +364,18 @@ impl ArmDynamics {
     /// g(θ) of eq. 2.1 = ∂V/∂θ: the joint torque that holds the arm still against gravity
     /// (N·m). Gravity itself exerts −g(θ).
     pub fn gravity_torque(&self, theta: &Vector3<f64>) -> Vector3<f64> {
+        self.gravity_torque_of(&LinkAngles::of(theta))
+    }
+
+    /// [`Self::gravity_torque`] at a [`Posture`].
+    pub fn gravity_torque_at(&self, posture: &Posture) -> Vector3<f64> {
+        self.gravity_torque_of(&posture.links)
+    }
+
+    fn gravity_torque_of(&self, links: &LinkAngles) -> Vector3<f64> {
         let t = &self.terms;
-        let phi = S * theta;
         let dv_dphi = Vector3::from_fn(|k, _| {
-            let (s, c) = phi[k].sin_cos();
+            let SinCos { sin: s, cos: c } = links.trig[k];
             self.gravity_mps2 * (t.g_sin[k] * c - t.h_cos[k] * s)
         });
         S.transpose() * dv_dphi
@@ -429,14 +451,23 @@ impl ArmDynamics {
     /// Centres of mass of boom, arm and bucket (with payload) in the machine frame (m),
     /// e.g. for the tipping moment about the front idler.
     pub fn link_com_positions_m(&self, theta: &Vector3<f64>) -> [Vector2<f64>; 3] {
-        let phi = S * theta;
-        let dir = |a: f64| Vector2::new(a.cos(), a.sin());
+        self.link_com_positions_of(&LinkAngles::of(theta))
+    }
+
+    /// [`Self::link_com_positions_m`] at a [`Posture`].
+    pub fn link_com_positions_at(&self, posture: &Posture) -> [Vector2<f64>; 3] {
+        self.link_com_positions_of(&posture.links)
+    }
+
+    fn link_com_positions_of(&self, links: &LinkAngles) -> [Vector2<f64>; 3] {
+        let trig = links.trig;
+        let dir = |i: usize| Vector2::new(trig[i].cos, trig[i].sin);
         let com = |i: usize| {
             let l = &self.links[i];
-            l.com_along_m * dir(phi[i]) + l.com_across_m * Vector2::new(-phi[i].sin(), phi[i].cos())
+            l.com_along_m * dir(i) + l.com_across_m * Vector2::new(-trig[i].sin, trig[i].cos)
         };
-        let arm_pin = self.boom_length_m * dir(phi[0]);
-        let bucket_pin = arm_pin + self.arm_length_m * dir(phi[1]);
+        let arm_pin = self.boom_length_m * dir(0);
+        let bucket_pin = arm_pin + self.arm_length_m * dir(1);
         [com(0), arm_pin + com(1), bucket_pin + com(2)]
     }
 }

@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 use crate::Joint;
 use crate::cylinders::wrap_angle_rad;
 use crate::params::MachineParams;
+use crate::posture::{LinkAngles, Posture};
 
 /// Joint angles within this of a limit count as inside it (rad); the inverse clamps them.
 const LIMIT_TOLERANCE_RAD: f64 = 1e-9;
@@ -166,19 +167,35 @@ impl Kinematics {
 
     /// Tip pose q(θ). φ is θ1 + θ2 + θ3, not wrapped.
     pub fn forward(&self, theta: &Vector3<f64>) -> TipPose {
-        let tip = self.joint_positions(theta).tip_m;
+        self.forward_of(theta, &LinkAngles::of(theta))
+    }
+
+    /// [`Self::forward`] at a [`Posture`].
+    pub fn forward_at(&self, posture: &Posture) -> TipPose {
+        self.forward_of(posture.theta(), &posture.links)
+    }
+
+    fn forward_of(&self, theta: &Vector3<f64>, links: &LinkAngles) -> TipPose {
+        let tip = self.joint_positions_of(links).tip_m;
         TipPose::new(tip.x, tip.y, theta.sum())
     }
 
     /// Boom foot, arm pin, bucket pin and tip in the machine frame.
     pub fn joint_positions(&self, theta: &Vector3<f64>) -> JointPositions {
+        self.joint_positions_of(&LinkAngles::of(theta))
+    }
+
+    /// [`Self::joint_positions`] at a [`Posture`].
+    pub fn joint_positions_at(&self, posture: &Posture) -> JointPositions {
+        self.joint_positions_of(&posture.links)
+    }
+
+    fn joint_positions_of(&self, links: &LinkAngles) -> JointPositions {
         let [l1, l2, l3] = self.lengths();
-        let p1 = theta[0];
-        let p2 = p1 + theta[1];
-        let p3 = p2 + theta[2];
-        let arm_pin_m = Vector2::new(l1 * p1.cos(), l1 * p1.sin());
-        let bucket_pin_m = arm_pin_m + Vector2::new(l2 * p2.cos(), l2 * p2.sin());
-        let tip_m = bucket_pin_m + Vector2::new(l3 * p3.cos(), l3 * p3.sin());
+        let [t1, t2, t3] = links.trig;
+        let arm_pin_m = Vector2::new(l1 * t1.cos, l1 * t1.sin);
+        let bucket_pin_m = arm_pin_m + Vector2::new(l2 * t2.cos, l2 * t2.sin);
+        let tip_m = bucket_pin_m + Vector2::new(l3 * t3.cos, l3 * t3.sin);
         JointPositions {
             boom_foot_m: Vector2::zeros(),
             arm_pin_m,
@@ -231,13 +248,20 @@ impl Kinematics {
 
     /// Jacobian J = ∂q/∂θ of q = [p_x, p_z, φ]; det J = L_boom L_arm sin θ_arm.
     pub fn jacobian(&self, theta: &Vector3<f64>) -> Matrix3<f64> {
+        self.jacobian_of(&LinkAngles::of(theta))
+    }
+
+    /// [`Self::jacobian`] at a [`Posture`].
+    pub fn jacobian_at(&self, posture: &Posture) -> Matrix3<f64> {
+        self.jacobian_of(&posture.links)
+    }
+
+    fn jacobian_of(&self, links: &LinkAngles) -> Matrix3<f64> {
         let [l1, l2, l3] = self.lengths();
-        let p1 = theta[0];
-        let p2 = p1 + theta[1];
-        let p3 = p2 + theta[2];
-        let (s1, c1) = (l1 * p1.sin(), l1 * p1.cos());
-        let (s2, c2) = (l2 * p2.sin(), l2 * p2.cos());
-        let (s3, c3) = (l3 * p3.sin(), l3 * p3.cos());
+        let [t1, t2, t3] = links.trig;
+        let (s1, c1) = (l1 * t1.sin, l1 * t1.cos);
+        let (s2, c2) = (l2 * t2.sin, l2 * t2.cos);
+        let (s3, c3) = (l3 * t3.sin, l3 * t3.cos);
         #[rustfmt::skip]
         let j = Matrix3::new(
             -(s1 + s2 + s3), -(s2 + s3), -s3,

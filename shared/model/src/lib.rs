@@ -56,6 +56,7 @@ mod cylinders;
 mod dynamics;
 mod kinematics;
 mod params;
+mod posture;
 
 pub use cylinders::{Cylinder, CylinderError, Cylinders};
 pub use dynamics::{ArmDynamics, DynamicsAt, DynamicsError, JointFriction, LinkInertia};
@@ -64,6 +65,7 @@ pub use params::{
     BaseParams, BucketParams, CylinderParams, DynamicsParams, HydraulicParams, JointParams,
     LinkParams, LoadError, MachineParams, MachineSection, ParamError, PerJoint, Ratings,
 };
+pub use posture::Posture;
 
 use std::fmt;
 

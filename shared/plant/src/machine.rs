@@ -8,7 +8,7 @@
 //! saturates. A saturated cylinder that barely moves is *stalled* (DESIGN §8): the
 //! reference runs on, the servo error grows, the log shows it.
 
-use exc_model::{ArmDynamics, ExcavatorModel, Joint, MachineParams};
+use exc_model::{ArmDynamics, ExcavatorModel, Joint, MachineParams, Posture};
 use nalgebra::Vector3;
 
 use crate::PlantError;
@@ -126,10 +126,16 @@ impl HydraulicArm {
     /// What every step from the arm's present state shares, whatever torque it is given:
     /// the dynamics' terms and the cylinders' moment arms.
     pub fn terms(&self) -> ArmTerms {
+        self.terms_at(&Posture::new(&self.theta))
+    }
+
+    /// [`Self::terms`] from the present joint angles' `posture`.
+    pub fn terms_at(&self, posture: &Posture) -> ArmTerms {
+        debug_assert_eq!(posture.theta(), &self.theta, "posture of another state");
         ArmTerms {
             theta: self.theta,
             theta_dot: self.theta_dot,
-            dynamics: self.model.dynamics.at(&self.theta, &self.theta_dot),
+            dynamics: self.model.dynamics.at_posture(posture, &self.theta_dot),
             arms: self.model.cylinders.moment_arms_m(&self.theta),
         }
     }

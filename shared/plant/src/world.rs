@@ -4,7 +4,7 @@
 //! watched for lift, drag and cylinder stall (DESIGN §8). One [`Plant::step`] is one
 //! millisecond of machine time; everything it does is in SI units in the machine frame.
 
-use exc_model::{ArmDynamics, MachineParams};
+use exc_model::{ArmDynamics, MachineParams, Posture};
 use nalgebra::{Point2, Vector2, Vector3};
 
 use crate::PlantError;
@@ -257,6 +257,8 @@ pub struct Plant {
     /// Lift, drag and relief-stall episodes and time since the start.
     pub overloads: Overloads,
     truth: PlantTruth,
+    /// The arm's posture at the end of the last step: the next step starts from it.
+    posture: Posture,
 }
 
 impl Plant {
@@ -304,6 +306,7 @@ impl Plant {
                 tip: Vector3::new(tip.x_m, tip.z_m, tip.phi_rad),
                 ..Default::default()
             },
+            posture: Posture::new(&theta),
         })
     }
 
@@ -585,10 +588,14 @@ impl Plant {
         self.step_s = dt_s;
         let theta = self.arm.theta();
         let theta_dot = self.arm.theta_dot();
+        if self.posture.theta() != &theta {
+            self.posture = Posture::new(&theta);
+        }
+        let posture = self.posture;
         let kinematics = &self.arm.model.kinematics;
-        let pose = kinematics.forward(&theta);
-        let joints = kinematics.joint_positions(&theta);
-        let jacobian = kinematics.jacobian(&theta);
+        let pose = kinematics.forward_at(&posture);
+        let joints = kinematics.joint_positions_at(&posture);
+        let jacobian = kinematics.jacobian_at(&posture);
         // The arm works in the machine frame; soil, terrain and obstacles are in the world
         // frame, which the base's pitch and slide move the machine frame in.
         let base = self.base;
@@ -622,7 +629,7 @@ impl Plant {
         // brings the tip's free motion to rest.
         // Every prediction starts from the same state: one set of terms serves them all,
         // and when the soil's resistance needs no limit, the full prediction is the step.
-        let terms = self.arm.terms();
+        let terms = self.arm.terms_at(&posture);
         let mut soil_share = 1.0;
         let mut predicted = None;
         if soil.norm() > 0.0 {
@@ -684,11 +691,11 @@ impl Plant {
         let theta_ddot = (self.arm.theta_dot() - theta_dot) / dt_s;
         self.theta_ddot_smooth += (theta_ddot - self.theta_ddot_smooth) * alpha;
         let at = &terms.dynamics;
-        let (empty_mass, empty_coriolis) = self.empty.mass_and_coriolis(&theta, &theta_dot);
+        let (empty_mass, empty_coriolis) = self.empty.mass_and_coriolis_at(&posture, &theta_dot);
         let carried = (at.mass - empty_mass) * self.theta_ddot_smooth
             + (at.coriolis - empty_coriolis) * theta_dot
             + at.gravity
-            - self.empty.gravity_torque(&theta);
+            - self.empty.gravity_torque_at(&posture);
         let external = jacobian
             .transpose()
             .lu()
@@ -698,13 +705,14 @@ impl Plant {
         // The base carries the arm: its weights (payload included) where they are, and
         // the tip force. It pitches or slides when they exceed its hold.
         let links = loaded.links();
-        let coms = loaded.link_com_positions_m(&theta);
+        let coms = loaded.link_com_positions_at(&posture);
         let masses: [(f64, Point2<f64>); 3] =
             std::array::from_fn(|i| (links[i].mass_kg, Point2::from(coms[i])));
         let load = self.base.step(&masses, tip, force, dt_s);
 
         // The cutting edge's path since the last step takes the soil above it.
-        let new_pose = self.arm.model.kinematics.forward(&self.arm.theta());
+        self.posture = Posture::new(&self.arm.theta());
+        let new_pose = self.arm.model.kinematics.forward_at(&self.posture);
         let new_tip = self.base.to_world(Point2::new(new_pose.x_m, new_pose.z_m));
         let new_phi = new_pose.phi_rad + self.base.pitch_rad;
         let removed_m3 = self
