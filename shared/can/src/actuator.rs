@@ -55,7 +55,8 @@ use serde::Deserialize;
 
 use exc_messages::{CanFrame, EnableLease, JointCommand};
 
-use crate::dbc::{Dbc, MessageHandle};
+use crate::CanError;
+use crate::dbc::{Dbc, Decoded, MessageHandle, SignalHandle};
 use crate::error::DbcError;
 use crate::excavator::{self, ENABLE_FOLLOW, ENABLE_STOP, signal};
 
@@ -233,7 +234,7 @@ struct Command {
 #[derive(Debug, Clone)]
 pub struct ActuatorWriter {
     dbc: Dbc,
-    handle: MessageHandle,
+    codec: ActuatorCodec,
     config: ActuatorConfig,
     /// DBC `[min, max]` of the three angle references, in joint order.
     ref_ranges: [(f64, f64); 3],
@@ -289,11 +290,13 @@ impl ActuatorWriter {
             *range = (s.min(), s.max());
         }
         let zeros = ref_ranges.map(|(lo, hi)| 0.0_f64.clamp(lo, hi));
-        let fallback_stop = encode(dbc, handle, zeros, ENABLE_STOP, 0)
+        let codec = ActuatorCodec::new(dbc).map_err(|e| invalid(e.to_string()))?;
+        let fallback_stop = codec
+            .encode(dbc, zeros, ENABLE_STOP, 0)
             .map_err(|e| invalid(format!("cannot encode a stop frame: {e}")))?;
         Ok(ActuatorWriter {
             dbc: dbc.clone(),
-            handle,
+            codec,
             config,
             ref_ranges,
             lease: None,
@@ -374,17 +377,12 @@ impl ActuatorWriter {
         let counter = self.counter;
         self.counter = self.counter.wrapping_add(1);
         let followed = self.check(now_ns).and_then(|angle_ref_rad| {
-            encode(
-                &self.dbc,
-                self.handle,
-                angle_ref_rad,
-                ENABLE_FOLLOW,
-                counter,
-            )
-            .map(|frame| (frame, angle_ref_rad))
-            // Finite and inside [min, max] but refused (rounding at a range edge):
-            // stop, as for any reference the DBC cannot carry.
-            .map_err(|_| StopReason::OutOfRange)
+            self.codec
+                .encode(&self.dbc, angle_ref_rad, ENABLE_FOLLOW, counter)
+                .map(|frame| (frame, angle_ref_rad))
+                // Finite and inside [min, max] but refused (rounding at a range edge):
+                // stop, as for any reference the DBC cannot carry.
+                .map_err(|_| StopReason::OutOfRange)
         });
         let (frame, decision) = match followed {
             Ok((frame, angle_ref_rad)) => {
@@ -393,7 +391,7 @@ impl ActuatorWriter {
             }
             Err(reason) => {
                 let refs = self.stop_refs();
-                let frame = match encode(&self.dbc, self.handle, refs, ENABLE_STOP, counter) {
+                let frame = match self.codec.encode(&self.dbc, refs, ENABLE_STOP, counter) {
                     Ok(frame) => frame,
                     Err(_) => {
                         self.stats.encode_failures = self.stats.encode_failures.saturating_add(1);
@@ -456,20 +454,61 @@ impl ActuatorWriter {
     }
 }
 
-fn encode(
-    dbc: &Dbc,
+/// The `ActuatorCommand` message's signals, resolved once: its frames encoded and decoded
+/// without a name lookup (a simulator reads and a driver writes one every millisecond).
+/// Only meaningful with the [`Dbc`] it was built from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActuatorCodec {
     handle: MessageHandle,
-    refs: [f64; 3],
-    enable: f64,
-    counter: u8,
-) -> Result<CanFrame, crate::CanError> {
-    let values = [
-        (signal::BOOM_ANGLE_REF, refs[0]),
-        (signal::ARM_ANGLE_REF, refs[1]),
-        (signal::BUCKET_ANGLE_REF, refs[2]),
-        (signal::ENABLE, enable),
-    ];
-    dbc.encode(handle, &values, counter)
+    refs: [SignalHandle; 3],
+    enable: SignalHandle,
+}
+
+impl ActuatorCodec {
+    /// The codec of `dbc`'s `ActuatorCommand`; the error names what the DBC lacks.
+    pub fn new(dbc: &Dbc) -> Result<Self, CanError> {
+        let handle = dbc.handle(excavator::ACTUATOR_COMMAND)?;
+        let signal = |name| dbc.signal_handle(handle, name);
+        let [boom, arm, bucket] = signal::JOINT_ANGLE_REFS;
+        Ok(Self {
+            handle,
+            refs: [signal(boom)?, signal(arm)?, signal(bucket)?],
+            enable: signal(signal::ENABLE)?,
+        })
+    }
+
+    /// The message's handle.
+    pub fn handle(&self) -> MessageHandle {
+        self.handle
+    }
+
+    /// The frame of joint angle references `refs_rad` and `Enable` = `enable`, with
+    /// rolling counter `counter` (taken modulo the counter's range).
+    pub fn encode(
+        &self,
+        dbc: &Dbc,
+        refs_rad: [f64; 3],
+        enable: f64,
+        counter: u8,
+    ) -> Result<CanFrame, CanError> {
+        let values = [
+            (self.refs[0], refs_rad[0]),
+            (self.refs[1], refs_rad[1]),
+            (self.refs[2], refs_rad[2]),
+            (self.enable, enable),
+        ];
+        dbc.encode(self.handle, &values, counter)
+    }
+
+    /// The references (rad) and `Enable` of a decoded frame, or `None` when it is not an
+    /// `ActuatorCommand`.
+    pub fn decode(&self, decoded: &Decoded<'_>) -> Option<([f64; 3], f64)> {
+        if decoded.handle() != self.handle {
+            return None;
+        }
+        let [a, b, c] = self.refs.map(|s| decoded.get_handle(s));
+        Some(([a?, b?, c?], decoded.get_handle(self.enable)?))
+    }
 }
 
 #[cfg(test)]
@@ -533,6 +572,51 @@ mod tests {
 
     fn near(a: [f64; 3], b: [f64; 3]) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() <= REF_TOLERANCE)
+    }
+
+    #[test]
+    fn the_codec_writes_what_names_write_and_reads_only_commands() {
+        let dbc = dbc();
+        let codec = ActuatorCodec::new(&dbc).expect("codec");
+        let frame = codec.encode(&dbc, REFS, ENABLE_FOLLOW, 5).expect("encodes");
+        let by_name = [
+            (signal::BOOM_ANGLE_REF, REFS[0]),
+            (signal::ARM_ANGLE_REF, REFS[1]),
+            (signal::BUCKET_ANGLE_REF, REFS[2]),
+            (signal::ENABLE, ENABLE_FOLLOW),
+        ];
+        let named = dbc
+            .encode(excavator::ACTUATOR_COMMAND, &by_name, 5)
+            .expect("encodes");
+        assert_eq!(frame, named);
+        let (refs, enable) = codec
+            .decode(&dbc.decode(&frame).expect("decodes"))
+            .expect("a command");
+        assert!(near(refs, REFS));
+        assert_eq!(enable, ENABLE_FOLLOW);
+        // Any other message is not a command, whatever its layout.
+        let other = dbc
+            .messages()
+            .iter()
+            .find(|m| m.name() != excavator::ACTUATOR_COMMAND)
+            .expect("another message");
+        let values: Vec<(&str, f64)> = other
+            .signals()
+            .iter()
+            .filter(|s| s.name() != other.counter_signal().name())
+            .filter(|s| s.name() != other.checksum_signal().name())
+            .map(|s| (s.name(), s.min().max(0.0).min(s.max())))
+            .collect();
+        let frame = dbc.encode(other.name(), &values, 0).expect("encodes");
+        assert_eq!(codec.decode(&dbc.decode(&frame).expect("decodes")), None);
+        // A DBC without the message is named in the error.
+        let text = "VERSION \"\"\nBU_: A\nBO_ 1 Other: 8 A\n SG_ Counter : 0|4@1+ (1,0) [0|15] \"\" A\n SG_ Checksum : 56|8@1+ (1,0) [0|255] \"\" A\n";
+        let bare = Dbc::parse(text, "bare.dbc").expect("a valid DBC");
+        let err = ActuatorCodec::new(&bare).expect_err("no ActuatorCommand");
+        assert!(
+            err.to_string().contains(excavator::ACTUATOR_COMMAND),
+            "{err}"
+        );
     }
 
     #[test]

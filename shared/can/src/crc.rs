@@ -49,13 +49,26 @@ pub fn crc8_sae_j1850(bytes: &[u8]) -> u8 {
 /// The checksum of a frame: CRC-8/SAE-J1850 over the identifier (4 bytes, big-endian)
 /// and `data[..len]` without `data[checksum_byte]`. `len` is clamped to 8.
 pub fn frame_checksum(id: u32, data: &[u8; 8], len: usize, checksum_byte: usize) -> u8 {
+    payload_checksum(id_state(id), data, len, checksum_byte)
+}
+
+/// The CRC's state after the identifier's 4 bytes: a message's identifier is fixed, so
+/// a codec computes it once ([`payload_checksum`]).
+pub fn id_state(id: u32) -> u8 {
+    update(INIT, &id.to_be_bytes())
+}
+
+/// [`frame_checksum`] from the identifier's [`id_state`].
+pub fn payload_checksum(id_state: u8, data: &[u8; 8], len: usize, checksum_byte: usize) -> u8 {
     let payload = &data[..len.min(8)];
-    let mut crc = update(INIT, &id.to_be_bytes());
-    for (index, &byte) in payload.iter().enumerate() {
-        if index != checksum_byte {
-            crc = TABLE[usize::from(crc ^ byte)];
-        }
-    }
+    let crc = match (
+        payload.get(..checksum_byte),
+        payload.get(checksum_byte + 1..),
+    ) {
+        (Some(before), Some(after)) => update(update(id_state, before), after),
+        // The checksum byte is outside the payload: every byte counts.
+        _ => update(id_state, payload),
+    };
     crc ^ XOR_OUT
 }
 

@@ -8,7 +8,7 @@ use can_dbc::{
 };
 use exc_messages::CanFrame;
 
-use crate::crc::frame_checksum;
+use crate::crc::{self, payload_checksum};
 use crate::error::{CanError, DbcError};
 use crate::signal::{ByteOrder, Signal};
 
@@ -36,6 +36,8 @@ pub struct Message {
     counter: usize,
     checksum: usize,
     checksum_byte: usize,
+    /// The checksum's CRC state after the identifier ([`crc::id_state`]).
+    id_crc: u8,
     /// Bit `i` set for every signal `i` the caller must give to `encode`.
     data_signals: u64,
     cycle_time_ms: Option<u32>,
@@ -235,6 +237,14 @@ impl<'a> Decoded<'a> {
         self.message.signal_index(signal).map(|i| self.values[i])
     }
 
+    /// Physical value of a signal resolved by [`Dbc::signal_handle`] (`None` for a signal
+    /// of another message).
+    pub fn get_handle(&self, signal: SignalHandle) -> Option<f64> {
+        signal
+            .index_in(self.handle, self.message)
+            .map(|i| self.values[i])
+    }
+
     /// Physical value of signal `index` of [`Message::signals`].
     pub fn value(&self, index: usize) -> Option<f64> {
         (index < self.message.signals.len()).then(|| self.values[index])
@@ -404,7 +414,8 @@ impl Dbc {
             });
         }
         m.counter_signal().put_raw(&mut data, i128::from(counter));
-        data[m.checksum_byte] = frame_checksum(m.id, &data, usize::from(m.len), m.checksum_byte);
+        data[m.checksum_byte] =
+            payload_checksum(m.id_crc, &data, usize::from(m.len), m.checksum_byte);
         Ok(CanFrame {
             id: m.id,
             extended: m.extended,
@@ -429,7 +440,7 @@ impl Dbc {
                 found: frame.len,
             });
         }
-        let expected = frame_checksum(m.id, &frame.data, usize::from(m.len), m.checksum_byte);
+        let expected = payload_checksum(m.id_crc, &frame.data, usize::from(m.len), m.checksum_byte);
         let found = frame.data[m.checksum_byte];
         if expected != found {
             return Err(CanError::BadChecksum {
@@ -686,6 +697,7 @@ fn build_message(parsed: &can_dbc::Dbc, raw: &can_dbc::Message) -> Result<Messag
         counter,
         checksum,
         checksum_byte,
+        id_crc: crc::id_state(id),
         data_signals,
         cycle_time_ms,
         comment: parsed.message_comment(raw.id).map(str::to_string),

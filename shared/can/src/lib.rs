@@ -63,8 +63,8 @@ pub mod source;
 pub mod state;
 
 pub use actuator::{
-    ActuatorConfig, ActuatorError, ActuatorStats, ActuatorWriter, Decision, MAX_DEADLINE_NS,
-    StopReason,
+    ActuatorCodec, ActuatorConfig, ActuatorError, ActuatorStats, ActuatorWriter, Decision,
+    MAX_DEADLINE_NS, StopReason,
 };
 pub use counter::{CounterCheck, CounterChecks, CounterStatus, ErrorWindow};
 pub use dbc::{

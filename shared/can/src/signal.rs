@@ -294,14 +294,14 @@ impl Signal {
         if !(self.min <= physical && physical <= self.max) {
             return None;
         }
-        let raw = ((physical - self.offset) / self.factor).round();
-        // Float-to-int `as` saturates; the clamp only absorbs rounding at the ends. `raw` is
-        // an integer: within ±9e18 it converts through i64 exactly (one instruction, where
-        // f64 → i128 is a library call).
-        let raw = if raw.abs() < 9e18 {
-            i128::from(raw as i64)
+        let scaled = (physical - self.offset) / self.factor;
+        // Float-to-int `as` saturates; the clamp only absorbs rounding at the ends. Within
+        // ±9e18 the value rounds through i64 (a few instructions, where `round` and
+        // f64 → i128 are library calls).
+        let raw = if scaled.abs() < 9e18 {
+            i128::from(round_half_away(scaled))
         } else {
-            raw as i128
+            scaled.round() as i128
         };
         Some(raw.clamp(self.raw_min, self.raw_max))
     }
@@ -313,9 +313,57 @@ impl Signal {
     }
 }
 
+/// `x.round() as i64` for |x| < 9e18: half-way cases away from zero. `x − trunc(x)` is
+/// exact, so the result is `round`'s to the bit (tested).
+#[inline]
+fn round_half_away(x: f64) -> i64 {
+    let truncated = x as i64;
+    let fraction = x - truncated as f64;
+    if fraction >= 0.5 {
+        truncated + 1
+    } else if fraction <= -0.5 {
+        truncated - 1
+    } else {
+        truncated
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rounding_through_i64_matches_round_to_the_bit() {
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            -4503599627370495.5,
+            4503599627370497.0,
+            8.9e18,
+            -8.9e18,
+            1e-300,
+        ];
+        // A deterministic spread of magnitudes and fractions.
+        let mut x = 0.123_456_789_f64;
+        for _ in 0..100_000 {
+            x = (x * 7.31 + 0.377).fract();
+            let magnitude = 10f64.powi((x * 19.0) as i32);
+            values.push((x - 0.5) * magnitude);
+            values.push(((x * 1e6).floor() + 0.5) * if x > 0.5 { 1.0 } else { -1.0 });
+        }
+        for v in values {
+            assert_eq!(round_half_away(v), v.round() as i64, "{v:e}");
+        }
+    }
 
     fn signal(start: u64, size: u64, order: ByteOrder, signed: bool) -> Signal {
         Signal::new("s", start, size, order, signed, 1.0, 0.0, (0.0, 0.0), "", 8)

@@ -29,9 +29,7 @@ use exc_messages::{
     TerrainFeatures,
 };
 use exc_modulator::{ForcePattern, Patterns};
-use exc_plant::open_loop::{
-    CycleMeter, CycleReport, Replay, STEP_S, actuator_frame, command_frame,
-};
+use exc_plant::open_loop::{CommandEncoder, CycleMeter, CycleReport, Replay, STEP_S};
 use exc_plant::simulator::{SimConfig, SimOutput, Simulator};
 use exc_plant::trajectory::Trajectory;
 use exc_supervisor::{ForceOverload, Verdict, parse_mode, reason_name};
@@ -359,6 +357,7 @@ pub fn run_cycle(
     let mut supervisor =
         ForceOverload::new(supervisor_mode, setup.force_limit_n).map_err(config_error)?;
     let dbc = setup.sim.dbc.clone();
+    let encoder = CommandEncoder::new(&dbc)?;
     let mut decoder =
         StateDecoder::new(&dbc, StateDecoderConfig::default()).map_err(config_error)?;
     let replay = Replay::new(&setup.sim.machine, &setup.trajectory)?;
@@ -428,15 +427,13 @@ pub fn run_cycle(
             source: Name::new("headless"),
         };
         let frame = match mode {
-            Mode::OpenLoop => command_frame(&dbc, &replay.target(k).0, k)?,
-            _ if verdict == Verdict::Halt || control.command.hold => actuator_frame(
-                &dbc,
+            Mode::OpenLoop => encoder.follow(&replay.target(k).0, k)?,
+            _ if verdict == Verdict::Halt || control.command.hold => encoder.frame(
                 &nalgebra::Vector3::from(control.command.joint_angle_ref_rad),
                 exc_can::excavator::ENABLE_STOP,
                 k,
             )?,
-            _ => command_frame(
-                &dbc,
+            _ => encoder.follow(
                 &nalgebra::Vector3::from(control.command.joint_angle_ref_rad),
                 k,
             )?,

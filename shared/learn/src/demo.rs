@@ -12,7 +12,7 @@ use exc_can::{StateDecoder, StateDecoderConfig};
 use exc_control::TransferConfig;
 use exc_messages::{CanFrameBatch, MachineState};
 use exc_model::{ExcavatorModel, JointLimits, TipPose};
-use exc_plant::open_loop::{STEP_S, build_terrain, command_frame};
+use exc_plant::open_loop::{CommandEncoder, STEP_S, build_terrain};
 use exc_plant::simulator::{SimConfig, SimOutput, Simulator};
 use exc_plant::terrain::Terrain;
 use exc_plant::weighing::Weighing;
@@ -152,6 +152,7 @@ pub fn run_demos(
     let mut config = config.clone();
     config.start = ik(&path.pose(0.0, 0.0), "cycle 0 start")?;
     let dbc = config.dbc.clone();
+    let encoder = CommandEncoder::new(&dbc)?;
     // The truck's rim in the machine frame (the plant pours into the truck above it).
     let rim_z_m = exc_plant::world::TRUCK_RIM_HEIGHT_M - config.machine.machine.boom_foot_height_m;
     let mut sim = Simulator::new(config)?;
@@ -174,7 +175,7 @@ pub fn run_demos(
             let mut batch = CanFrameBatch::default();
             batch
                 .frames
-                .push(command_frame(&dbc, angles, step as usize)?)
+                .push(encoder.follow(angles, step as usize)?)
                 .map_err(|e| LearnError::Input(format!("command batch: {e}")))?;
             sim.apply_commands(&batch);
             sim.step()?;

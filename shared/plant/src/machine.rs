@@ -150,6 +150,21 @@ impl HydraulicArm {
         tau_ext: &Vector3<f64>,
         dt_s: f64,
     ) -> Result<ArmStep, PlantError> {
+        let next = self.predict(terms, angle_ref, rate_ref, tau_ext, dt_s)?;
+        self.take(&next);
+        Ok(next.step)
+    }
+
+    /// Where [`Self::step_with`] would take the arm, leaving it where it is (the plant
+    /// weighs a step's prediction before it takes one).
+    pub fn predict(
+        &self,
+        terms: &ArmTerms,
+        angle_ref: &Vector3<f64>,
+        rate_ref: &Vector3<f64>,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<Prediction, PlantError> {
         if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
             return Err(PlantError::Diverged(
                 "arm step: the terms are of another state".into(),
@@ -283,10 +298,29 @@ impl HydraulicArm {
                 (false, false) => force / min_n,
             };
         }
-        self.theta = next;
-        self.theta_dot = next_rate;
-        Ok(out)
+        Ok(Prediction {
+            step: out,
+            theta: next,
+            theta_dot: next_rate,
+        })
     }
+
+    /// Moves the arm to a [`Self::predict`]ion made from its present state.
+    pub fn take(&mut self, prediction: &Prediction) {
+        self.theta = prediction.theta;
+        self.theta_dot = prediction.theta_dot;
+    }
+}
+
+/// One step's outcome before the arm takes it ([`HydraulicArm::predict`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// What the arm did.
+    pub step: ArmStep,
+    /// Joint angles after the step (rad).
+    pub theta: Vector3<f64>,
+    /// Joint rates after the step (rad/s).
+    pub theta_dot: Vector3<f64>,
 }
 
 #[cfg(test)]

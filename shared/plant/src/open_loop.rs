@@ -3,8 +3,8 @@
 //! the simulator (exactly what a lockstep process set exchanges), and the cycle's metrics
 //! (DESIGN §9) measured on the plant's truth.
 
-use exc_can::Dbc;
-use exc_can::excavator::{self, signal};
+use exc_can::excavator;
+use exc_can::{ActuatorCodec, Dbc};
 use exc_messages::{CanFrame, CanFrameBatch};
 use exc_model::MachineParams;
 use nalgebra::{Point2, Vector3};
@@ -277,9 +277,10 @@ pub fn run_open_loop(
     sim.set_lidar(with_lidar);
     let mut meter = CycleMeter::new(&sim);
     observe(sim.output());
+    let commands = CommandEncoder::new(&dbc)?;
     for k in 0..replay.steps() {
         let (angle_ref, _) = replay.target(k);
-        let frame = command_frame(&dbc, &angle_ref, k)?;
+        let frame = commands.follow(&angle_ref, k)?;
         let mut batch = CanFrameBatch::default();
         batch
             .frames
@@ -292,28 +293,46 @@ pub fn run_open_loop(
     Ok(meter.finish(&sim, rated_load_kg))
 }
 
-/// The actuator command frame for joint angle references (enable = follow).
+/// Builds actuator command frames from joint angle references, the DBC's signals
+/// resolved once (a headless cycle sends one every millisecond).
+#[derive(Debug, Clone, Copy)]
+pub struct CommandEncoder<'a> {
+    dbc: &'a Dbc,
+    codec: ActuatorCodec,
+}
+
+impl<'a> CommandEncoder<'a> {
+    /// The encoder of `dbc`'s `ActuatorCommand`.
+    pub fn new(dbc: &'a Dbc) -> Result<Self, PlantError> {
+        let codec = ActuatorCodec::new(dbc)
+            .map_err(|e| PlantError::Config(format!("actuator command: {e}")))?;
+        Ok(Self { dbc, codec })
+    }
+
+    /// The frame that follows `angle_ref` (rad), rolling counter `counter` mod 16.
+    pub fn follow(&self, angle_ref: &Vector3<f64>, counter: usize) -> Result<CanFrame, PlantError> {
+        self.frame(angle_ref, excavator::ENABLE_FOLLOW, counter)
+    }
+
+    /// The frame with an explicit `Enable` value (follow or a stop).
+    pub fn frame(
+        &self,
+        angle_ref: &Vector3<f64>,
+        enable: f64,
+        counter: usize,
+    ) -> Result<CanFrame, PlantError> {
+        self.codec
+            .encode(self.dbc, (*angle_ref).into(), enable, (counter % 16) as u8)
+            .map_err(|e| PlantError::Config(format!("actuator command: {e}")))
+    }
+}
+
+/// The actuator command frame for joint angle references (enable = follow); for one
+/// frame now and then (a loop builds a [`CommandEncoder`] once).
 pub fn command_frame(
     dbc: &Dbc,
     angle_ref: &Vector3<f64>,
     counter: usize,
 ) -> Result<CanFrame, PlantError> {
-    actuator_frame(dbc, angle_ref, excavator::ENABLE_FOLLOW, counter)
-}
-
-/// The actuator command frame with an explicit `Enable` value (follow or a stop).
-pub fn actuator_frame(
-    dbc: &Dbc,
-    angle_ref: &Vector3<f64>,
-    enable: f64,
-    counter: usize,
-) -> Result<CanFrame, PlantError> {
-    let values = [
-        (signal::BOOM_ANGLE_REF, angle_ref[0]),
-        (signal::ARM_ANGLE_REF, angle_ref[1]),
-        (signal::BUCKET_ANGLE_REF, angle_ref[2]),
-        (signal::ENABLE, enable),
-    ];
-    dbc.encode(excavator::ACTUATOR_COMMAND, &values, (counter % 16) as u8)
-        .map_err(|e| PlantError::Config(format!("actuator command: {e}")))
+    CommandEncoder::new(dbc)?.follow(angle_ref, counter)
 }

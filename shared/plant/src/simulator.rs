@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use exc_can::Dbc;
-use exc_can::excavator::{self, signal};
+use exc_can::excavator;
+use exc_can::{ActuatorCodec, Dbc};
 use exc_messages::{
     CanFrameBatch, GnssFix, GnssPose, Header, LidarPoint, Name, PointCloudHeader, SimGroundTruth,
     TipPose, TipWrench,
@@ -119,6 +119,8 @@ pub struct Simulator {
     lidar: LidarParams,
     lidar_rng: ChaCha8Rng,
     dbc: Dbc,
+    /// The `ActuatorCommand`'s signals in `dbc`.
+    commands: ActuatorCodec,
     step: u64,
     reference: Vector3<f64>,
     /// The reference's rate as the last two commands give it (rad/s, unfiltered).
@@ -159,12 +161,15 @@ impl Simulator {
         let sensors = SensorModel::new(&config.dbc, &config.scenario.sensors, config.scenario.seed)
             .map_err(|e| PlantError::Config(format!("sensors: {e}")))?;
         let lidar = LidarParams::from_spec(&config.scenario.sensors);
+        let commands = ActuatorCodec::new(&config.dbc)
+            .map_err(|e| PlantError::Config(format!("actuator command: {e}")))?;
         let mut sim = Self {
             plant,
             sensors,
             lidar,
             lidar_rng: ChaCha8Rng::seed_from_u64(config.scenario.seed ^ 0x11DA_5CA7),
             dbc: config.dbc,
+            commands,
             step: 0,
             reference: config.start,
             command_rate: Vector3::zeros(),
@@ -244,14 +249,7 @@ impl Simulator {
             let Ok(decoded) = self.dbc.decode(frame) else {
                 continue;
             };
-            if decoded.message().name() != excavator::ACTUATOR_COMMAND {
-                continue;
-            }
-            let refs = signal::JOINT_ANGLE_REFS.map(|name| decoded.get(name));
-            let enable = decoded
-                .get(signal::ENABLE)
-                .unwrap_or(excavator::ENABLE_STOP);
-            let (Some(a), Some(b), Some(c)) = (refs[0], refs[1], refs[2]) else {
+            let Some(([a, b, c], enable)) = self.commands.decode(&decoded) else {
                 continue;
             };
             accepted += 1;
@@ -547,7 +545,7 @@ mod tests {
                 if let Ok(d) = dbc.decode(frame)
                     && d.message().name() == excavator::GNSS_ATTITUDE
                 {
-                    gnss_pitch = gnss_pitch.max(d.get(signal::PITCH).unwrap());
+                    gnss_pitch = gnss_pitch.max(d.get(exc_can::excavator::signal::PITCH).unwrap());
                 }
             }
         }

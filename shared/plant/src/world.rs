@@ -633,15 +633,14 @@ impl Plant {
         let mut soil_share = 1.0;
         let mut predicted = None;
         if soil.norm() > 0.0 {
-            let mut free = self.arm.clone();
-            free.step_with(
+            let free = self.arm.predict(
                 &terms,
                 angle_ref,
                 rate_ref,
                 &wrench_torque(obstacle, obstacle_moment_nm),
                 dt_s,
             )?;
-            let v_free = tip_velocity_of(&free.theta_dot());
+            let v_free = tip_velocity_of(&free.theta_dot);
             let speed = v_free.norm();
             if speed > 1e-9 {
                 let direction = v_free / speed;
@@ -652,19 +651,18 @@ impl Plant {
                 if assisting > 0.0 {
                     soil -= direction * assisting;
                 }
-                let mut full = self.arm.clone();
-                let full_step = full.step_with(
+                let full = self.arm.predict(
                     &terms,
                     angle_ref,
                     rate_ref,
                     &wrench_torque(obstacle + soil, obstacle_moment_nm),
                     dt_s,
                 )?;
-                let along_full = tip_velocity_of(&full.theta_dot()).dot(&direction);
+                let along_full = tip_velocity_of(&full.theta_dot).dot(&direction);
                 if along_full < 0.0 {
                     soil_share = speed / (speed - along_full);
                 } else {
-                    predicted = Some((full, full_step));
+                    predicted = Some(full);
                 }
             } else {
                 soil_share = 0.0;
@@ -679,9 +677,9 @@ impl Plant {
         let loaded = self.arm.model.dynamics;
         // (soil × 1 is soil to the bit: the full prediction had this very torque.)
         let arm_step = match predicted {
-            Some((arm, step)) => {
-                self.arm = arm;
-                step
+            Some(full) => {
+                self.arm.take(&full);
+                full.step
             }
             None => self
                 .arm

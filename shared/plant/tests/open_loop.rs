@@ -124,14 +124,9 @@ fn a_machine_whose_commands_stop_stops_after_the_command_timeout() {
     let start = nalgebra::Vector3::from(sim.output().truth.joint_angle_rad);
     // Raise the boom 0.3 rad: commanded for 100 ms, then the commands stop.
     let target = start + nalgebra::Vector3::new(0.3, 0.0, 0.0);
+    let commands = exc_plant::open_loop::CommandEncoder::new(&dbc).unwrap();
     for k in 0..100 {
-        let frame = exc_plant::open_loop::actuator_frame(
-            &dbc,
-            &target,
-            exc_can::excavator::ENABLE_FOLLOW,
-            k,
-        )
-        .unwrap();
+        let frame = commands.follow(&target, k).unwrap();
         let mut batch = exc_messages::CanFrameBatch::default();
         batch.frames.push(frame).unwrap();
         sim.apply_commands(&batch);
