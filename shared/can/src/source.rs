@@ -620,6 +620,27 @@ impl FrameSource for SocketCanSource {
     }
 }
 
+/// `frame` at `stamp_ns` on `interface` as a line of `candump -l` (with its newline):
+/// `(seconds.microseconds) can0 ID#DATA`, the identifier in 3 hex digits, or 8 when
+/// extended. What [`CandumpReplay`] reads back.
+pub fn candump_line(stamp_ns: u64, interface: &str, frame: &CanFrame) -> String {
+    let us = stamp_ns / 1_000;
+    let id = if frame.extended {
+        format!("{:08X}", frame.id)
+    } else {
+        format!("{:03X}", frame.id)
+    };
+    let data: String = frame.data[..usize::from(frame.len.min(8))]
+        .iter()
+        .map(|b| format!("{b:02X}"))
+        .collect();
+    format!(
+        "({}.{:06}) {interface} {id}#{data}\n",
+        us / 1_000_000,
+        us % 1_000_000
+    )
+}
+
 /// Our frame from a socketcan data frame (at most 8 bytes by construction).
 fn from_socketcan(frame: &CanDataFrame) -> CanFrame {
     let (id, extended) = match EmbeddedFrame::id(frame) {
@@ -725,23 +746,8 @@ mod tests {
         }
     }
 
-    /// A candump line for `frame` at `stamp_ns`, as `candump -l` writes it.
     fn candump_line(stamp_ns: u64, frame: &CanFrame) -> String {
-        let us = stamp_ns / US;
-        let id = if frame.extended {
-            format!("{:08X}", frame.id)
-        } else {
-            format!("{:03X}", frame.id)
-        };
-        let data: String = frame.data[..usize::from(frame.len)]
-            .iter()
-            .map(|b| format!("{b:02X}"))
-            .collect();
-        format!(
-            "({}.{:06}) can0 {id}#{data}\n",
-            us / 1_000_000,
-            us % 1_000_000
-        )
+        super::candump_line(stamp_ns, "can0", frame)
     }
 
     #[test]

@@ -289,14 +289,7 @@ fn a_bad_set_file_is_one_line_naming_file_and_key_with_exit_code_2() {
 fn a_critical_name_that_is_not_in_the_set_is_refused_before_anything_starts() {
     // Issue 13, finding 7: `critical = ["contoller", …]` started a supervisor that
     // could never enable (or that watched nothing).
-    let dir = tempfile::tempdir().unwrap();
-    let status = std::process::Command::new("cp")
-        .arg("-r")
-        .arg(exc_system_tests::workspace().join("config"))
-        .arg(dir.path())
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let dir = config_copy();
     let supervisor = dir.path().join("config/supervisor.toml");
     let text = std::fs::read_to_string(&supervisor).unwrap();
     let misspelt = text.replacen("\"controller\"", "\"contoller\"", 1);
@@ -315,4 +308,166 @@ fn a_critical_name_that_is_not_in_the_set_is_refused_before_anything_starts() {
         "{stderr}"
     );
     assert!(!stderr.contains("started"), "nothing started: {stderr}");
+}
+
+/// `exc launch SET --check` run in `dir` under `prefix`: its exit code and stdout.
+fn preflight(dir: &Path, set: &str, prefix: &str) -> (Option<i32>, String) {
+    let output = std::process::Command::new(binary("exc"))
+        .args(["launch", set, "--check"])
+        .current_dir(dir)
+        .env(exc_messages::channels::PREFIX_ENV, prefix)
+        .output()
+        .unwrap();
+    (
+        output.status.code(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+    )
+}
+
+#[test]
+fn the_machine_sets_preflight_names_the_missing_can_interface_and_starts_nothing() {
+    let workspace = exc_system_tests::workspace();
+    let prefix = unique_prefix("preflight");
+    let (code, out) = preflight(&workspace, "config/machine.toml", &prefix);
+    println!("{out}");
+    // This kernel has no SocketCAN: can0 is the one problem; everything else is in place.
+    assert_eq!(code, Some(2), "{out}");
+    let failures: Vec<&str> = out.lines().filter(|l| l.starts_with("FAIL")).collect();
+    assert_eq!(failures.len(), 1, "{out}");
+    assert!(failures[0].contains("CAN interface can0 absent"), "{out}");
+    for needle in [
+        "DBC matches",
+        "model card",
+        "supervisor.toml in range",
+        "private",
+    ] {
+        assert!(out.contains(needle), "{needle}: {out}");
+    }
+    assert!(!workspace.join("machine.mcap").exists(), "nothing started");
+}
+
+#[test]
+fn preflight_names_every_wrong_piece_on_its_own_line() {
+    let dir = config_copy();
+    let edit = |file: &str, from: &str, to: &str| {
+        let path = dir.path().join("config").join(file);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let edited = text.replacen(from, to, 1);
+        assert_ne!(edited, text, "{file}: {from}");
+        std::fs::write(&path, edited).unwrap();
+    };
+    // A force limit out of range, a DBC that lost the actuator's Enable signal, a model
+    // card whose weights do not match, and a candump log that is not there.
+    edit(
+        "supervisor.toml",
+        "force_limit_n = 300000.0",
+        "force_limit_n = -1.0",
+    );
+    edit("excavator.dbc", " Enable ", " Enabled ");
+    edit(
+        "planner/model.toml",
+        "layers = [2, 32, 32, 96]",
+        "layers = [2, 32, 32, 97]",
+    );
+    let prefix = unique_prefix("preflight-bad");
+    let (code, out) = preflight(dir.path(), "config/replay.toml", &prefix);
+    println!("{out}");
+    assert_eq!(code, Some(2), "{out}");
+    let fail = |subject: &str, needle: &str| {
+        assert!(
+            out.lines()
+                .any(|l| l.starts_with("FAIL") && l.contains(subject) && l.contains(needle)),
+            "{subject} / {needle}: {out}"
+        );
+    };
+    fail("supervisor", "force_limit_n");
+    fail("sensor-driver", "Enable");
+    fail("planner", "model");
+    fail("sensor-driver", "machine.log");
+
+    // A set alive under the prefix is a problem of its own.
+    let mut beating = exc_system_tests::Proc::start(
+        &binary("exc-demo-publisher"),
+        &["--rate-hz", "100"],
+        &prefix,
+    );
+    let found = exc_system_tests::eventually(Duration::from_secs(10), || {
+        let (_, out) = preflight(dir.path(), "config/sim.toml", &prefix);
+        out.lines()
+            .any(|l| l.starts_with("FAIL") && l.contains("a set is alive"))
+    });
+    beating.signal(libc::SIGTERM);
+    beating.wait_for(Duration::from_secs(5));
+    assert!(found, "a beating process under the prefix was not seen");
+}
+
+#[test]
+fn a_candump_log_runs_through_the_live_loop_and_the_set_ends_with_the_log() {
+    let dir = config_copy();
+    std::fs::create_dir(dir.path().join("out")).unwrap();
+    let prefix = unique_prefix("replay");
+    let run = |args: &[&str]| {
+        std::process::Command::new(binary("exc"))
+            .args(args)
+            .current_dir(dir.path())
+            .env(exc_messages::channels::PREFIX_ENV, &prefix)
+            .output()
+            .unwrap()
+    };
+    // One nominal cycle's sensor frames, as the machine's bus would carry them.
+    let sim = run(&[
+        "sim",
+        "--scenario",
+        "flat-clay",
+        "--mode",
+        "nominal",
+        "--candump",
+        "out/machine.log",
+    ]);
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let log = std::fs::read_to_string(dir.path().join("out/machine.log")).unwrap();
+    let first = log.lines().next().unwrap();
+    assert!(
+        first.starts_with("(0.000000) can0 ") && first.contains('#'),
+        "{first}"
+    );
+
+    let started = Instant::now();
+    let launch = run(&["launch", "config/replay.toml"]);
+    let stdout = String::from_utf8_lossy(&launch.stdout);
+    println!("{stdout}");
+    assert_eq!(launch.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("sensor-driver: critical process finished; stopping the set"),
+        "{stdout}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(60),
+        "the set ended with the log"
+    );
+    let recorded = dir.path().join("replay.mcap");
+    if let Some(seen) = exc_system_tests::python_read(&recorded) {
+        let count = |topic: &str| seen["topics"][topic]["count"].as_u64().unwrap_or(0);
+        // 6.5 s of log at 1 kHz: every millisecond decoded, estimated and supervised.
+        assert!(count("/machine_state") >= 6000, "{seen}");
+        assert!(count("/force_estimate") >= 6000, "{seen}");
+        assert!(count("/supervisor/status") >= 100, "{seen}");
+    }
+}
+
+/// A temporary folder holding a copy of the repository's `config/`.
+fn config_copy() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let status = std::process::Command::new("cp")
+        .arg("-r")
+        .arg(exc_system_tests::workspace().join("config"))
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    dir
 }

@@ -11,7 +11,7 @@
 //! name = "recorder"          # unique; also the process's node name on the bus
 //! binary = "exc-recorder"    # beside `exc`, or on PATH; a path with '/' is relative to the set file
 //! args = ["--out", "demo.mcap"]
-//! critical = false           # a failed critical process stops the set, exit code 1
+//! critical = false           # a failed critical process stops the set, exit code 1; one that exits 0 (a replay at its end) stops it with 0
 //! restart = "on-failure"     # "never" (default) or "on-failure"
 //! restart_limit = 3          # restarts allowed with on-failure (default 3)
 //! wait_ready = true          # wait for its first heartbeat before starting the next (default true)
@@ -41,7 +41,14 @@ pub struct Args {
     /// Stop the set after this many seconds (default: run until Ctrl-C/SIGTERM).
     #[arg(long)]
     seconds: Option<f64>,
+    /// Start nothing: check what every process of the set needs (configuration, DBC,
+    /// model card, CAN interface, candump log, shared memory, no set alive under the
+    /// prefix), one line each; exit 2 if anything is missing or wrong.
+    #[arg(long, conflicts_with = "seconds")]
+    check: bool,
 }
+
+mod preflight;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -380,6 +387,16 @@ const POLL: Duration = Duration::from_millis(20);
 
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let set = load(&args.set)?;
+    if args.check {
+        let prefix = ServicePrefix::from_env().map_err(|e| InputError(e.to_string()))?;
+        let findings = preflight::check(&set, &prefix, &preflight::Probe::default());
+        preflight::print(&findings);
+        return Ok(if findings.iter().all(|f| f.ok) {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(2)
+        });
+    }
     if let Some(seconds) = args.seconds
         && !(seconds > 0.0 && seconds <= MAX_SECONDS)
     {
@@ -434,6 +451,7 @@ pub fn supervise_with(
     let name = set.name.as_str();
     let mut running: Vec<Running> = Vec::new();
     let mut critical_failure = false;
+    let mut finished = false;
 
     // Start in order; a process that fails to come up stops the start.
     for process in &set.processes {
@@ -508,6 +526,16 @@ pub fn supervise_with(
             let spec = &process.spec;
             status_line(name, &spec.name, &format!("exited: {}", describe(status)));
             if status.success() {
+                // A critical process that is done (a replay at the end of its log) ends
+                // the set: the others cannot do their job without it.
+                if spec.critical {
+                    status_line(
+                        name,
+                        &spec.name,
+                        "critical process finished; stopping the set",
+                    );
+                    finished = true;
+                }
                 continue;
             }
             if process.spec.restart == Restart::OnFailure && state.restarts < process.restart_limit
@@ -546,6 +574,9 @@ pub fn supervise_with(
         }
         if alive == 0 {
             status_line(name, "set", "every process has exited");
+            break;
+        }
+        if finished {
             break;
         }
         // Heartbeats are not needed here; keep the queue from filling.

@@ -10,6 +10,7 @@ use serde_json::json;
 use exc_headless::{CycleResult, CycleSetup, Mode as CycleMode, StepView, run_cycle};
 use exc_messages::{Sample, channels};
 use exc_record::McapLog;
+use std::io::Write;
 
 use crate::InputError;
 
@@ -59,6 +60,10 @@ pub struct Args {
     /// Write the cycle's channels to this MCAP file.
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Write the machine's sensor frames (what its CAN bus carries to the sensor driver)
+    /// as a `candump -l` log, e.g. for `config/replay.toml`.
+    #[arg(long, value_name = "FILE")]
+    candump: Option<PathBuf>,
     /// Write the cycle's estimated tip-force profile (ground contact to 0.5 m above
     /// ground, normalised to 6.5 s) as a force-pattern file, e.g. `config/expert/taught-pattern.toml`.
     #[arg(long, value_name = "FILE")]
@@ -127,6 +132,14 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let mut log_error = None;
+    let mut candump = match &args.candump {
+        Some(path) => Some(std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot create {}", path.display()))?,
+        )),
+        None => None,
+    };
+    let mut candump_error = None;
     let started = Instant::now();
     let terrain = &setup.sim.scenario.terrain;
     let mut profile: Vec<ProfileSample> = Vec::new();
@@ -147,6 +160,18 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         {
             log_error = Some(e);
         }
+        if let Some(out) = candump.as_mut()
+            && candump_error.is_none()
+        {
+            let batch = &view.sim.frames;
+            for frame in batch.frames.as_slice() {
+                let line = exc_can::source::candump_line(batch.header.stamp_ns, "can0", frame);
+                if let Err(e) = out.write_all(line.as_bytes()) {
+                    candump_error = Some(e);
+                    break;
+                }
+            }
+        }
     })
     .map_err(|e| match e {
         // No plan is an outcome of the run, not of the flags.
@@ -156,6 +181,13 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
     if let Some(error) = log_error {
         return Err(anyhow::Error::new(error).context("recording the cycle"));
+    }
+    if let (Some(out), Some(path)) = (candump, &args.candump) {
+        let flushed = match candump_error {
+            Some(e) => Err(e),
+            None => out.into_inner().map_err(|e| e.into_error()).map(drop),
+        };
+        flushed.with_context(|| format!("writing {}", path.display()))?;
     }
     if let (Some(log), Some(path)) = (log, &args.record) {
         log.finish(&[])
