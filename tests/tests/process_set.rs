@@ -1,7 +1,7 @@
-//! The process set digging in lockstep: simulator, sensor driver, controller, planner and
-//! supervisor as separate processes over iceoryx2. The bucket follows the plan only while
-//! the supervisor's lease is fresh; killing the controller halts the set and the driver
-//! sends stop frames.
+//! The process set as separate processes over iceoryx2: the fault matrix (`exc faults`:
+//! kill -9 of each process, sensor faults, force over the limit, freezes, each answered
+//! within its deadline), the driver's sources, `exc reset`, the recorder's log after a
+//! kill, the LiDAR features, the planner's depth limit, and a second writer refused.
 
 #![allow(clippy::unwrap_used)]
 
@@ -28,110 +28,57 @@ fn untimed() -> std::sync::RwLockReadGuard<'static, ()> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+/// `exc faults`: every fault of the matrix on a set of its own, each reaction inside
+/// the deadline the configuration gives (the command says which; its module docs hold
+/// the table).
 #[test]
-fn the_set_digs_in_lockstep_and_halts_when_the_controller_dies() {
+fn every_fault_of_the_matrix_is_answered_within_its_deadline() {
     let _alone = timed();
-    let prefix = unique_prefix("set");
-    let config = workspace().join("config");
-    let config = config.to_str().unwrap();
-    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
-    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
-    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-
-    let lockstep = ["--config", config, "--clock", "lockstep"];
-    let _supervisor = Proc::start(&binary("exc-supervisor"), &lockstep, &prefix);
-    let _planner = Proc::start(
-        &binary("exc-planner"),
-        &["--config", config, "--taught-plan", taught_plan()],
-        &prefix,
-    );
-    let controller = Proc::start(
-        &binary("exc-controller"),
-        &[
-            "--config",
-            config,
-            "--clock",
-            "lockstep",
-            "--taught-pattern",
-        ],
-        &prefix,
-    );
-    let _driver = Proc::start(
-        &binary("exc-sensor-driver"),
-        &["--config", config, "--clock", "lockstep"],
-        &prefix,
-    );
-    let _sim = Proc::start(
-        &binary("exc-sim"),
-        &[
-            "--config",
-            config,
-            "--clock",
-            "lockstep",
-            "--scenario",
-            "flat-clay",
-        ],
-        &prefix,
-    );
-
-    // Dig until the tip has travelled 1 m toward the machine (the plan drags from 8.5 m).
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let mut start_x = None;
-    let mut steps = 0u64;
-    let mut first_step: Option<(u64, Instant)> = None;
-    loop {
-        assert!(
-            Instant::now() < deadline,
-            "the set did not dig ({steps} steps)"
+    let out = exc_system_tests::exc(&["faults", "--json"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("{e}: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+    let by_name = |name: &str| {
+        rows.iter()
+            .find(|r| r["fault"] == name)
+            .unwrap_or_else(|| panic!("no row {name}: {stdout}"))
+    };
+    for row in &rows {
+        println!(
+            "{}: halt {} ({}), detected {} ms, safe {} ms ({} clock), limit {} ms: {}",
+            row["fault"],
+            row["halt_reason"],
+            row["halt_detail"],
+            row["detected_ms"],
+            row["safe_ms"],
+            row["clock"],
+            row["deadline_ms"],
+            row["note"]
         );
-        let mut moved = false;
-        while let Some(t) = truth.receive().unwrap() {
-            steps = t.step;
-            first_step.get_or_insert((t.step, Instant::now()));
-            let x0 = *start_x.get_or_insert(t.tip.x_m);
-            moved |= x0 - t.tip.x_m > 1.0;
-        }
-        if moved {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
     }
-    let status = statuses.latest().unwrap().unwrap();
-    assert_eq!(status.state, SupervisorState::Enabled);
-    let (step0, t0) = first_step.unwrap();
-    let speed = (steps - step0) as f64 * 1e-3 / t0.elapsed().as_secs_f64();
-    println!("dug 1 m in {steps} lockstep steps, {speed:.1}x real time across five processes");
+    assert_eq!(rows.len(), 11, "{stdout}");
+    for victim in ["controller", "planner", "sensor-driver"] {
+        let row = by_name(&format!("kill-{victim}"));
+        assert_eq!(row["halt_reason"], "ProcessDead", "{row}");
+        assert_eq!(row["halt_detail"], victim, "{row}");
+    }
+    for fault in ["checksum", "counter-skip", "silence"] {
+        assert_eq!(by_name(fault)["halt_reason"], "InvalidData");
+    }
+    assert_eq!(by_name("force-over-limit")["halt_reason"], "ForceOverload");
+    assert_eq!(
+        by_name("freeze-supervisor")["halt_reason"],
+        "SupervisorOverrun"
+    );
+    assert!(by_name("kill-supervisor")["safe_ms"].as_f64().is_some());
+    let failed: Vec<&serde_json::Value> = rows.iter().filter(|r| r["pass"] != true).collect();
+    assert!(failed.is_empty(), "{failed:#?}");
+    assert!(out.status.success(), "exit code says pass");
+}
 
-    // Kill the controller: the supervisor halts (silent or dead), the lease stops, and the
-    // driver's frames say stop.
-    while to_machine.receive().unwrap().is_some() {}
-    let killed = Instant::now();
-    controller.signal(libc::SIGKILL);
-    let (halted, detected, safe) = halt_and_stop(&statuses, &to_machine, killed, true);
-    let safe = safe.unwrap();
-    let deadline = death_deadline();
-    assert!(
-        detected <= deadline && safe <= deadline,
-        "{detected:?}, {safe:?}"
-    );
-    assert_eq!(halted.halt_reason, HaltReason::ProcessDead);
-    assert_eq!(halted.halt_detail.as_str(), "controller");
-    println!(
-        "kill -9 controller: {:?} ({}) detected after {:.0} ms, stop frame to the machine \
-         after {:.0} ms",
-        halted.halt_reason,
-        halted.halt_detail.as_str(),
-        detected.as_secs_f64() * 1e3,
-        safe.as_secs_f64() * 1e3
-    );
-    // The last frame the machine got says stop; without a controller nothing answers the
-    // next steps, so in lockstep the machine is not stepped on.
-    std::thread::sleep(Duration::from_millis(50));
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    while let Some(batch) = to_machine.receive().unwrap() {
-        assert!(is_stop(&dbc, &batch), "a frame after the halt follows");
-    }
+#[test]
+fn exc_faults_refuses_a_fault_it_does_not_know() {
+    exc_system_tests::exc_refused(&["faults", "--only", "kill-everything"], "not a fault");
 }
 
 #[test]
@@ -231,239 +178,12 @@ fn the_driver_replays_a_candump_log_into_machine_state() {
     }
 }
 
-/// Waits, from a fault at `since`, for the supervisor's halt and (with `stop_expected`) the
-/// first stop frame to the machine; returns the halt, its detection time and the time to
-/// that safe state (wall clock).
-fn halt_and_stop(
-    statuses: &exc_bus::Subscriber<exc_messages::SupervisorStatus>,
-    to_machine: &exc_bus::Subscriber<exc_messages::CanFrameBatch>,
-    since: Instant,
-    stop_expected: bool,
-) -> (exc_messages::SupervisorStatus, Duration, Option<Duration>) {
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    let (mut halted, mut safe) = (None, None);
-    while halted.is_none() || (stop_expected && safe.is_none()) {
-        assert!(
-            since.elapsed() < Duration::from_secs(10),
-            "no halt and stop"
-        );
-        while let Some(batch) = to_machine.receive().unwrap() {
-            if safe.is_none() && is_stop(&dbc, &batch) {
-                safe = Some(since.elapsed());
-            }
-        }
-        if halted.is_none()
-            && let Some(s) = statuses.latest().unwrap()
-            && s.state == SupervisorState::Halted
-        {
-            halted = Some((s, since.elapsed()));
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let (status, detected) = halted.unwrap();
-    (status, detected, safe)
-}
-
 /// Whether a batch to the machine carries a stop frame.
 fn is_stop(dbc: &exc_can::Dbc, batch: &exc_messages::CanFrameBatch) -> bool {
     batch.frames.as_slice().iter().any(|frame| {
         let decoded = dbc.decode(frame).unwrap();
         !excavator::is_enabled(decoded.get(excavator::signal::ENABLE).unwrap())
     })
-}
-
-/// Runs the lockstep set with a sensor fault from machine time `fault_s` (`faults.KEY`
-/// of the scenario) and returns the halt and the machine time from the fault to the
-/// first stop frame sent to the machine (the safe state).
-fn halt_with_sim_fault(
-    name: &str,
-    fault_key: &str,
-    fault_s: f64,
-) -> (exc_messages::SupervisorStatus, f64) {
-    let prefix = unique_prefix(name);
-    let config = workspace().join("config");
-    let config = config.to_str().unwrap();
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
-    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-    let fault = format!("faults.{fault_key}={fault_s}");
-    let _procs = start_set_with(&prefix, config, &[], &["--set", &fault]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let (mut halted, mut safe_s) = (None, None);
-    while halted.is_none() || safe_s.is_none() {
-        assert!(Instant::now() < deadline, "{name}: no halt and stop");
-        while let Some(batch) = to_machine.receive().unwrap() {
-            let at_s = batch.header.stamp_ns as f64 * 1e-9;
-            if safe_s.is_none() && at_s >= fault_s && is_stop(&dbc, &batch) {
-                safe_s = Some(at_s - fault_s);
-            }
-        }
-        if let Some(s) = statuses.latest().unwrap()
-            && s.state == SupervisorState::Halted
-        {
-            halted.get_or_insert(s);
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let (halted, safe_s) = (halted.unwrap(), safe_s.unwrap());
-    // Stop frames keep coming for the steps after.
-    std::thread::sleep(Duration::from_millis(50));
-    let batch = to_machine.latest().unwrap().expect("frames after the halt");
-    assert!(
-        is_stop(&dbc, &batch),
-        "{name}: a frame after the halt follows"
-    );
-    println!(
-        "{name}: {:?} ({}); safe state (stop frame to the machine) {:.1} ms of machine time \
-         after the fault",
-        halted.halt_reason,
-        halted.halt_detail.as_str(),
-        safe_s * 1e3
-    );
-    (halted, safe_s)
-}
-
-#[test]
-fn corrupt_pressure_checksums_halt_as_invalid_data() {
-    let _alone = timed();
-    let (status, safe_s) = halt_with_sim_fault("set-checksum", "checksum_from_s", 0.5);
-    assert_eq!(status.halt_reason, HaltReason::InvalidData);
-    assert!(
-        status.halt_detail.as_str().contains("pressure"),
-        "{}",
-        status.halt_detail.as_str()
-    );
-    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
-}
-
-/// Machine time within which a sensor fault ends in stop frames: the decoder's error
-/// window and the supervisor's 5 ms invalid-data tolerance are ≈ 20 ms together
-/// (measured 16–22 ms); a step or two of the exchange on top.
-const SENSOR_FAULT_TO_SAFE_S: f64 = 0.05;
-
-#[test]
-fn out_of_sequence_imu_counters_halt_as_invalid_data() {
-    let _alone = timed();
-    let (status, safe_s) = halt_with_sim_fault("set-counter", "counter_skip_from_s", 0.5);
-    assert_eq!(status.halt_reason, HaltReason::InvalidData);
-    assert!(
-        status.halt_detail.as_str().contains("joint"),
-        "{}",
-        status.halt_detail.as_str()
-    );
-    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
-}
-
-#[test]
-fn silent_sensors_halt_as_invalid_data() {
-    let _alone = timed();
-    let (status, safe_s) = halt_with_sim_fault("set-silence", "silence_from_s", 0.5);
-    assert_eq!(status.halt_reason, HaltReason::InvalidData);
-    assert!(safe_s < SENSOR_FAULT_TO_SAFE_S, "{safe_s}");
-}
-
-/// The shipped supervisor's lease (`lease_ns`, 10 ms): the deadline a critical process's
-/// death is answered within — noticed (a pidfd event), the set halted and a stop frame on
-/// the bus — as fast as a lapsed lease would stop the machine.
-fn death_deadline() -> Duration {
-    let text = std::fs::read_to_string(workspace().join("config/supervisor.toml")).unwrap();
-    let table: toml::Table = text.parse().unwrap();
-    let lease_ns = table["lease_ns"].as_integer().unwrap();
-    Duration::from_nanos(u64::try_from(lease_ns).unwrap())
-}
-
-/// Starts the lockstep set, lets it dig, SIGKILLs `victim`, prints and checks the times
-/// to the halt and the stop frame, and returns the halt.
-fn kill_and_halt(victim: &str) -> exc_messages::SupervisorStatus {
-    let prefix = unique_prefix(&format!("kill-{victim}"));
-    let config = workspace().join("config");
-    let config = config.to_str().unwrap();
-    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
-    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH).unwrap();
-    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-    let lockstep = ["--config", config, "--clock", "lockstep"];
-    let controller = [&lockstep[..], &["--taught-pattern"]].concat();
-    let procs = [
-        (
-            "supervisor",
-            Proc::start(&binary("exc-supervisor"), &lockstep, &prefix),
-        ),
-        (
-            "planner",
-            Proc::start(
-                &binary("exc-planner"),
-                &["--config", config, "--taught-plan", taught_plan()],
-                &prefix,
-            ),
-        ),
-        (
-            "controller",
-            Proc::start(&binary("exc-controller"), &controller, &prefix),
-        ),
-        (
-            "sensor-driver",
-            Proc::start(&binary("exc-sensor-driver"), &lockstep, &prefix),
-        ),
-        ("sim", Proc::start(&binary("exc-sim"), &lockstep, &prefix)),
-    ];
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let mut step = 0;
-    while step < 500 {
-        assert!(Instant::now() < deadline, "{victim}: the set did not run");
-        while let Some(t) = truth.receive().unwrap() {
-            step = t.step;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let (_, proc) = procs.iter().find(|(n, _)| *n == victim).unwrap();
-    while to_machine.receive().unwrap().is_some() {}
-    let killed = Instant::now();
-    proc.signal(libc::SIGKILL);
-    // Without the driver nothing reaches the machine: in lockstep it is not stepped on
-    // (a real machine's valve controller stops on the missing commands).
-    let driverless = victim == "sensor-driver";
-    let (halted, detected, safe) = halt_and_stop(&statuses, &to_machine, killed, !driverless);
-    std::thread::sleep(Duration::from_millis(100));
-    while let Some(t) = truth.receive().unwrap() {
-        step = t.step;
-    }
-    let safe_text = match safe {
-        Some(t) => format!(
-            "stop frame to the machine after {:.0} ms",
-            t.as_secs_f64() * 1e3
-        ),
-        None => "no frames: the machine is not stepped".to_owned(),
-    };
-    println!(
-        "kill -9 {victim}: {:?} ({}) detected after {:.0} ms, {safe_text}; machine at step {step}",
-        halted.halt_reason,
-        halted.halt_detail.as_str(),
-        detected.as_secs_f64() * 1e3
-    );
-    let deadline = death_deadline();
-    assert!(
-        detected <= deadline,
-        "{victim}: detected after {detected:?}"
-    );
-    if !driverless {
-        let safe = safe.unwrap();
-        assert!(safe <= deadline, "{victim}: stop frame after {safe:?}");
-    }
-    halted
-}
-
-#[test]
-fn killing_the_planner_or_the_driver_halts_the_set() {
-    let _alone = timed();
-    // Deaths are kernel events (pidfd): each is noticed before any deadline runs out, and
-    // named (kill_and_halt asserts the times against the lease).
-    for victim in ["planner", "sensor-driver"] {
-        let status = kill_and_halt(victim);
-        assert_eq!(status.halt_reason, HaltReason::ProcessDead, "{victim}");
-        assert_eq!(status.halt_detail.as_str(), victim);
-    }
 }
 
 /// The lockstep set (supervisor, planner, controller, driver, simulator) on `config`, the
@@ -490,87 +210,6 @@ fn start_set_with(prefix: &str, config: &str, planner: &[&str], sim: &[&str]) ->
         Proc::start(&binary("exc-sensor-driver"), &lockstep, prefix),
         Proc::start(&binary("exc-sim"), &sim_args, prefix),
     ]
-}
-
-/// A copy of the shipped configuration with `supervisor.toml`'s `from` replaced by `to`.
-fn config_with(dir: &std::path::Path, from: &str, to: &str) -> String {
-    let shipped = workspace().join("config");
-    let copy = dir.join("config");
-    copy_dir(&shipped, &copy);
-    let path = copy.join("supervisor.toml");
-    let text = std::fs::read_to_string(&path).unwrap();
-    assert!(text.contains(from), "{from}");
-    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
-    copy.to_str().unwrap().to_owned()
-}
-
-fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
-}
-
-#[test]
-fn an_estimated_force_over_the_limit_stops_the_machine_at_the_next_step() {
-    let _alone = timed();
-    // The shipped limit (300 kN) is above this cycle's estimate (≈ 143 kN peak): 100 kN.
-    let dir = tempfile::tempdir().unwrap();
-    let config = config_with(
-        dir.path(),
-        "force_limit_n = 300000.0",
-        "force_limit_n = 100000.0",
-    );
-    let prefix = unique_prefix("set-force");
-    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
-    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let estimates = bus.subscriber(&channels::FORCE_ESTIMATE).unwrap();
-    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    let _set = start_set(&prefix, &config);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let (mut crossed_ns, mut stop_ns, mut halted) = (None, None, None);
-    while halted.is_none() || stop_ns.is_none() {
-        assert!(Instant::now() < deadline, "no force halt");
-        while let Some(e) = estimates.receive().unwrap() {
-            if crossed_ns.is_none() && e.valid && e.force_norm_n > 100e3 {
-                crossed_ns = Some(e.header.stamp_ns);
-            }
-        }
-        while let Some(batch) = to_machine.receive().unwrap() {
-            if let Some(c) = crossed_ns
-                && stop_ns.is_none()
-                && batch.header.stamp_ns >= c
-                && is_stop(&dbc, &batch)
-            {
-                stop_ns = Some(batch.header.stamp_ns);
-            }
-        }
-        if let Some(s) = statuses.latest().unwrap()
-            && s.state == SupervisorState::Halted
-        {
-            halted.get_or_insert(s);
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let halted = halted.unwrap();
-    assert_eq!(halted.halt_reason, HaltReason::ForceOverload);
-    let (crossed, stop) = (crossed_ns.unwrap(), stop_ns.unwrap());
-    // The estimate over the limit answers step k, and so does the first stop frame: in
-    // lockstep the driver follows a step only under a lease judged on its estimate.
-    let steps = (stop - crossed) / 1_000_000;
-    println!(
-        "force over the limit: {:?} ({}); stop frame {steps} step(s) after the estimate crossed",
-        halted.halt_reason,
-        halted.halt_detail.as_str()
-    );
-    assert_eq!(steps, 0, "{steps} steps");
 }
 
 #[test]
@@ -844,95 +483,6 @@ fn the_planner_stops_lowering_the_plan_at_its_depth_limit() {
         (last.cycle, last.phase),
         (0, exc_messages::CyclePhase::Done)
     );
-}
-
-/// The set on the wall clock, as `exc run` starts it by default.
-fn start_realtime_set(prefix: &str, config: &str) -> Vec<Proc> {
-    let realtime = ["--config", config, "--clock", "realtime"];
-    let controller = [&realtime[..], &["--taught-pattern"]].concat();
-    let sim = [&realtime[..], &["--scenario", "flat-clay"]].concat();
-    vec![
-        Proc::start(&binary("exc-supervisor"), &realtime, prefix),
-        Proc::start(
-            &binary("exc-planner"),
-            &["--config", config, "--taught-plan", taught_plan()],
-            prefix,
-        ),
-        Proc::start(&binary("exc-controller"), &controller, prefix),
-        Proc::start(&binary("exc-sensor-driver"), &realtime, prefix),
-        Proc::start(&binary("exc-sim"), &sim, prefix),
-    ]
-}
-
-#[test]
-fn a_frozen_controllers_backlog_is_not_followed_and_a_frozen_supervisor_says_so() {
-    let _alone = timed();
-    // Issue 13, findings 4 and 5: after SIGSTOP of the controller for 200 ms the driver
-    // followed 197 enabled frames answering states up to 200 ms old; a supervisor
-    // stopped for 200 ms halted with "stale_state (200.8 ms old)".
-    let prefix = unique_prefix("freeze");
-    let config = workspace().join("config");
-    let config = config.to_str().unwrap();
-    let dbc = exc_can::Dbc::load(workspace().join("config/excavator.dbc")).unwrap();
-    let bus = Bus::with_prefix("test-watch", ServicePrefix::new(&prefix).unwrap()).unwrap();
-    let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS).unwrap();
-    let controller_status = bus.subscriber(&channels::CONTROLLER_STATUS).unwrap();
-    let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE).unwrap();
-    let procs = start_realtime_set(&prefix, config);
-    let (supervisor, controller) = (&procs[0], &procs[2]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        assert!(Instant::now() < deadline, "the set did not start digging");
-        if let Some(s) = controller_status.latest().unwrap()
-            && s.phase == exc_messages::CyclePhase::Digging
-        {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    controller.signal(libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(200));
-    while to_machine.receive().unwrap().is_some() {}
-    let resumed_ns = exc_bus::monotonic_ns();
-    controller.signal(libc::SIGCONT);
-    let (mut followed, mut stale_followed) = (0, 0);
-    let watch = Instant::now();
-    while watch.elapsed() < Duration::from_millis(300) {
-        while let Some(batch) = to_machine.receive().unwrap() {
-            if !is_stop(&dbc, &batch) {
-                followed += 1;
-                // The frame carries the stamp of the state its command answers.
-                if batch.header.stamp_ns + 3_000_000 < resumed_ns {
-                    stale_followed += 1;
-                }
-            }
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    println!("after a 200 ms freeze: {followed} frames followed, {stale_followed} on old states");
-    assert_eq!(
-        stale_followed, 0,
-        "frames followed on states from the freeze"
-    );
-    assert!(
-        followed > 50,
-        "the machine follows again after the freeze: {followed}"
-    );
-    let status = statuses.latest().unwrap().unwrap();
-    assert_eq!(status.state, SupervisorState::Enabled, "{status:?}");
-
-    supervisor.signal(libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(200));
-    let resumed = Instant::now();
-    supervisor.signal(libc::SIGCONT);
-    let (halted, detected, _) = halt_and_stop(&statuses, &to_machine, resumed, true);
-    println!(
-        "a supervisor stopped for 200 ms: {:?} ({}) after {:.1} ms",
-        halted.halt_reason,
-        halted.halt_detail.as_str(),
-        detected.as_secs_f64() * 1e3
-    );
-    assert_eq!(halted.halt_reason, HaltReason::SupervisorOverrun);
 }
 
 #[test]

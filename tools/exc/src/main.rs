@@ -9,6 +9,7 @@ mod campaign;
 mod dataset;
 mod demos;
 mod experiments;
+mod faults;
 mod launch;
 mod output;
 mod parallel;
@@ -58,6 +59,9 @@ enum Command {
     Train(train::Args),
     /// Every scenario nominal and modulated with the learned planner, K seeds: the table.
     Experiments(experiments::Args),
+    /// The fault matrix on lockstep sets: each fault's detection time, halt reason and
+    /// time to the first stop frame against the configured deadlines.
+    Faults(faults::Args),
     /// A log as a Markdown report with SVG plots (force vs pattern, tip path, payload).
     Report(report::Args),
     /// Rewrite a truncated or damaged MCAP log (a killed recorder, a full disk, a flipped
@@ -99,6 +103,7 @@ fn main() -> ExitCode {
         Command::Dataset(args) => dataset::main(args),
         Command::Train(args) => train::main(args),
         Command::Experiments(args) => experiments::main(args),
+        Command::Faults(args) => faults::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchPeer(args) => bench::peer(args),
     };
