@@ -212,6 +212,36 @@ pub fn python_read(file: &Path) -> Option<serde_json::Value> {
     Some(serde_json::from_slice(&output.stdout).expect("the script prints JSON"))
 }
 
+/// The rows of `table` of an `exc export` dataset in `dir`, read with DuckDB (Hive
+/// partitions: each row has its `machine`). `None` when the package is missing outside CI
+/// (the test then says it was skipped); in CI (CI=true) a missing package fails the test.
+pub fn duckdb_rows(dir: &Path, table: &str) -> Option<Vec<serde_json::Value>> {
+    let probe = Command::new("python3")
+        .args(["-c", "import duckdb"])
+        .output();
+    if !probe.map(|o| o.status.success()).unwrap_or(false) {
+        assert!(
+            std::env::var("CI").is_err(),
+            "CI needs DuckDB: pip install duckdb"
+        );
+        eprintln!("SKIPPED the independent check: python3 -m pip install duckdb to run it");
+        return None;
+    }
+    let output = Command::new("python3")
+        .arg(workspace().join("tests/python/read_parquet.py"))
+        .arg(dir)
+        .arg(table)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        output.status.success(),
+        "DuckDB rejected the export in {}: {}",
+        dir.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    Some(serde_json::from_slice(&output.stdout).expect("the script prints JSON"))
+}
+
 /// The per-cycle metrics of DESIGN §9 every cycle's JSON carries (`exc sim`, `exc run`,
 /// `exc experiments`).
 pub const CYCLE_METRICS: [&str; 12] = [

@@ -1,6 +1,7 @@
-//! `exc report`: a recorded run becomes a Markdown report with SVG plots whose numbers
-//! are the run's; a truncated log is reported up to its end and says so; a file that is
-//! not a log is refused naming it.
+//! `exc report` and `exc export`: a recorded run becomes a Markdown report with SVG plots
+//! whose numbers are the run's, and Parquet tables in which DuckDB finds the report's
+//! cycles; a truncated log is reported up to its end and says so, and refused by the
+//! export, which writes nothing; a file that is not a log is refused naming it.
 
 #![allow(clippy::unwrap_used)]
 
@@ -73,6 +74,55 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     }
     assert!(markdown.contains("supervisor enabled"), "{markdown}");
 
+    // The same log exported as Parquet: DuckDB finds the report's cycles in it.
+    let dataset = dir.path().join("dataset");
+    let said = exc_ok(&[
+        "export",
+        log.to_str().unwrap(),
+        "--out",
+        dataset.to_str().unwrap(),
+    ]);
+    println!("{said}");
+    assert!(said.contains("2 cycle(s)"), "{said}");
+    if let Some(exported) = exc_system_tests::duckdb_rows(&dataset, "cycles") {
+        assert_eq!(exported.len(), 2, "{exported:?}");
+        for (row, cycle) in rows.iter().zip(&exported) {
+            // exc run's recorder files the simulated machine as `sim`.
+            assert_eq!(cycle["machine"], "sim");
+            assert_eq!(cycle["run"], "run");
+            let most = cycle["payload_t"].as_f64().unwrap();
+            let dumped = cycle["dumped_t"].as_f64().unwrap();
+            assert!(
+                (most - row.0).abs() < 0.005,
+                "{most} vs the report's {}",
+                row.0
+            );
+            assert!(
+                (dumped - row.1).abs() < 0.005,
+                "{dumped} vs the report's {}",
+                row.1
+            );
+            assert!(cycle["fill_ratio"].as_f64().unwrap() > 0.5, "{cycle}");
+            assert_eq!(cycle["halted"], false, "{cycle}");
+        }
+        let events = exc_system_tests::duckdb_rows(&dataset, "events").unwrap();
+        assert!(
+            events.iter().any(|e| e["text"]
+                .as_str()
+                .unwrap_or("")
+                .contains("supervisor enabled")),
+            "{events:?}"
+        );
+        let series = exc_system_tests::duckdb_rows(&dataset, "series").unwrap();
+        let estimated = series.iter().filter(|s| s["estimate_n"].is_f64()).count();
+        assert!(estimated > 1000, "{estimated} estimate samples");
+        assert!(
+            series
+                .iter()
+                .any(|s| s["true_force_n"].as_f64().unwrap_or(0.0) > 10e3)
+        );
+    }
+
     // A recorder killed mid-run leaves a cut file: the report covers what is there.
     let bytes = std::fs::read(&log).unwrap();
     let cut = dir.path().join("cut.mcap");
@@ -87,6 +137,20 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     let markdown = std::fs::read_to_string(cut_out.join("report.md")).unwrap();
     assert!(markdown.contains("The log is truncated"), "{markdown}");
     assert!(cut_out.join("force.svg").exists());
+    // An export is all or nothing: a cut log among good ones is refused, naming it, and
+    // nothing is written.
+    let refused = dir.path().join("refused");
+    exc_refused(
+        &[
+            "export",
+            log.to_str().unwrap(),
+            cut.to_str().unwrap(),
+            "--out",
+            refused.to_str().unwrap(),
+        ],
+        cut.to_str().unwrap(),
+    );
+    assert!(!refused.exists(), "an export that failed wrote something");
 }
 
 #[test]
@@ -94,11 +158,14 @@ fn a_file_that_is_not_a_log_is_refused_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     let bogus = dir.path().join("notes.mcap");
     std::fs::write(&bogus, "these are not the logs you are looking for").unwrap();
+    let dataset = dir.path().join("dataset");
     for file in [bogus.to_str().unwrap(), "no/such/file.mcap"] {
         exc_refused(
             &["report", file, "--out", dir.path().to_str().unwrap()],
             file,
         );
+        exc_refused(&["export", file, "--out", dataset.to_str().unwrap()], file);
     }
     assert!(!dir.path().join("report.md").exists());
+    assert!(!dataset.exists());
 }

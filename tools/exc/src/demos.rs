@@ -120,6 +120,7 @@ fn run_job(args: &Args, job: &Job) -> anyhow::Result<Done> {
     let mut log = McapLog::create(
         &file,
         &[
+            ("machine", "sim"),
             ("source", "exc demos: a simulated operator, not a real log"),
             ("operator", job.class.name()),
             ("terrain", job.terrain.as_str()),

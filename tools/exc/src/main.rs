@@ -9,6 +9,7 @@ mod campaign;
 mod dataset;
 mod demos;
 mod experiments;
+mod export;
 mod faults;
 mod launch;
 mod output;
@@ -62,6 +63,9 @@ enum Command {
     /// The fault matrix on lockstep sets: each fault's detection time, halt reason and
     /// time to the first stop frame against the configured deadlines.
     Faults(faults::Args),
+    /// Logs as Parquet tables (cycles, supervisor events, time series), partitioned by
+    /// machine: one dataset for DuckDB, Polars or Spark.
+    Export(export::Args),
     /// A log as a Markdown report with SVG plots (force vs pattern, tip path, payload).
     Report(report::Args),
     /// Rewrite a truncated or damaged MCAP log (a killed recorder, a full disk, a flipped
@@ -104,6 +108,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::main(args),
         Command::Experiments(args) => experiments::main(args),
         Command::Faults(args) => faults::main(args),
+        Command::Export(args) => export::main(args),
         Command::Bench(args) => bench::main(args),
         Command::BenchPeer(args) => bench::peer(args),
     };

@@ -152,6 +152,15 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         "exc-recorder" => match &record {
             Some(path) => {
                 set_flag(process_args, "--out", path);
+                for (key, value) in [
+                    ("scenario", args.scenario.as_str()),
+                    ("mode", args.mode.as_str()),
+                    ("planner", args.planner.as_str()),
+                    ("clock", clock),
+                ] {
+                    process_args.push("--meta".into());
+                    process_args.push(format!("{key}={value}"));
+                }
                 true
             }
             None => false,

@@ -115,6 +115,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         Some(path) => Some(McapLog::create(
             path,
             &[
+                ("machine", "sim"),
                 ("scenario", scenario.name.as_str()),
                 ("mode", mode.name()),
                 ("clock", "headless"),
