@@ -193,3 +193,87 @@ fn bad_flags_are_refused_naming_them() {
         exc_refused(&args, needle);
     }
 }
+
+#[test]
+fn the_slices_of_a_campaign_are_the_campaign_case_by_case_and_one_parquet_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap().to_owned();
+    let run = |shard: Option<&str>| -> serde_json::Value {
+        let mut args = vec![
+            "experiments",
+            "--campaign",
+            "5",
+            "--first-seed",
+            "7",
+            "--json",
+        ];
+        args.extend(["--out", out.as_str()]);
+        if let Some(s) = shard {
+            args.extend(["--shard", s]);
+        }
+        serde_json::from_str(exc_system_tests::exc_ok(&args).trim()).unwrap()
+    };
+    // The cases without their wall times (the only thing a run does not repeat).
+    let cases = |value: &serde_json::Value| -> Vec<serde_json::Value> {
+        let mut cases = value["cases"].as_array().unwrap().clone();
+        for case in &mut cases {
+            for run in case["runs"].as_object_mut().unwrap().values_mut() {
+                run.as_object_mut().unwrap().remove("wall_ms");
+            }
+        }
+        cases
+    };
+    let whole = cases(&run(None));
+    let mut sliced: Vec<serde_json::Value> = ["1/3", "2/3", "3/3"]
+        .iter()
+        .flat_map(|s| {
+            let value = run(Some(s));
+            assert_eq!(value["shard"], *s);
+            cases(&value)
+        })
+        .collect();
+    sliced.sort_by_key(|c| c["case"].as_u64().unwrap());
+    assert_eq!(sliced.len(), 5);
+    assert_eq!(sliced, whole, "the slices' cases are the campaign's");
+    exc_system_tests::exc_refused(&["experiments", "--campaign", "5", "--shard", "4/3"], "I/K");
+
+    // Each slice wrote its cases as Parquet beside the whole's: the slices are one
+    // dataset with every case of the campaign in every mode.
+    let files: Vec<String> = std::fs::read_dir(dir.path().join("cases"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(files.len(), 4, "{files:?}");
+    let probe = std::process::Command::new("python3")
+        .args(["-c", "import duckdb"])
+        .output();
+    if probe.map(|o| o.status.success()).unwrap_or(false) || std::env::var("CI").is_ok() {
+        let query = format!(
+            "import duckdb, json; print(json.dumps(duckdb.sql(\"SELECT count(*), count(DISTINCT seed), \
+             round(sum(payload_t), 6) FROM read_parquet('{out}/cases/*-of-3.parquet')\").fetchall()))"
+        );
+        let output = std::process::Command::new("python3")
+            .args(["-c", &query])
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let counts: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        let payload: f64 = whole
+            .iter()
+            .flat_map(|c| c["runs"].as_object().unwrap().values())
+            .map(|r| r["payload_t"].as_f64().unwrap())
+            .sum();
+        assert_eq!(counts[0][0], 15, "{counts}");
+        assert_eq!(counts[0][1], 5, "{counts}");
+        assert!(
+            (counts[0][2].as_f64().unwrap() - payload).abs() < 1e-5,
+            "{counts} vs {payload}"
+        );
+    } else {
+        eprintln!("SKIPPED the DuckDB check: python3 -m pip install duckdb to run it");
+    }
+}

@@ -39,6 +39,8 @@ pub struct CampaignArgs<'a> {
     /// Also dig every case without an obstacle nominally with its plan shifted by
     /// [`REACH_SHIFTS_M`]: whether any depth lands in the band without overload.
     pub reachability: bool,
+    /// The slice to run, (I, K): the cases n with n mod K = I − 1.
+    pub shard: (u64, u64),
 }
 
 /// The plan depth shifts (m, positive: deeper) of `--reachability`, besides the plan's own.
@@ -108,8 +110,14 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
     }
     let campaign_path = args.config.join("campaign.toml");
     let campaign = Campaign::load(&campaign_path).map_err(input)?;
-    let cases: Vec<Case> = (0..args.cases)
-        .map(|i| campaign.case(args.first_seed + i))
+    let (shard, shards) = args.shard;
+    // Case n of the whole campaign, whichever slice runs it: its draw is its seed's.
+    let numbers: Vec<u64> = (0..args.cases)
+        .filter(|n| n % shards == shard - 1)
+        .collect();
+    let cases: Vec<Case> = numbers
+        .iter()
+        .map(|n| campaign.case(args.first_seed + n))
         .collect();
     // Every setup is built (and so checked) before anything runs.
     let mut setups = Vec::with_capacity(cases.len());
@@ -151,23 +159,26 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
     if let Some(reachable) = &reachable {
         lines.extend(reach_lines(&cases, &by_case, reachable));
     }
+    let cases_json: Vec<serde_json::Value> = cases
+        .iter()
+        .enumerate()
+        .map(|(i, case)| {
+            let mut value = case_json(numbers[i], case, &by_case[i], &campaign);
+            if let Some(reachable) = &reachable {
+                value["band_reachable"] = json!(reachable[i]);
+            }
+            value
+        })
+        .collect();
     if let Some(dir) = args.out {
         write_plots(dir, &families)?;
+        write_cases(dir, args, &cases_json)?;
     }
     if args.json {
-        let cases_json: Vec<serde_json::Value> = cases
-            .iter()
-            .enumerate()
-            .map(|(i, case)| {
-                let mut value = case_json(i, case, &by_case[i], &campaign);
-                if let Some(reachable) = &reachable {
-                    value["band_reachable"] = json!(reachable[i]);
-                }
-                value
-            })
-            .collect();
         let value = json!({
             "campaign": campaign_path.display().to_string(),
+            "campaign_cases": args.cases,
+            "shard": format!("{shard}/{shards}"),
             "first_seed": args.first_seed,
             "planner": match args.planner { PlanSource::Learned => "learned", PlanSource::Taught => "taught" },
             "wall_s": wall_s,
@@ -188,8 +199,13 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
                 l.figures
             );
         }
+        let slice = if shards > 1 {
+            format!(", slice {shard} of {shards}")
+        } else {
+            String::new()
+        };
         println!(
-            "\n{} cases × {} modes in {wall_s:.1} s (seeds {}..{})",
+            "\n{} cases × {} modes in {wall_s:.1} s (seeds {}..{}{slice})",
             cases.len(),
             MODES.len(),
             args.first_seed,
@@ -197,6 +213,53 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The cases as Parquet, one row per case and mode (`DIR/cases/`, one file per slice:
+/// the files of all slices are the campaign), written beside and renamed when complete.
+fn write_cases(
+    dir: &Path,
+    args: &CampaignArgs<'_>,
+    cases: &[serde_json::Value],
+) -> anyhow::Result<()> {
+    let rows: Vec<serde_json::Value> = cases
+        .iter()
+        .flat_map(|case| {
+            let mut head = case.clone();
+            let runs = head
+                .as_object_mut()
+                .and_then(|o| o.remove("runs"))
+                .unwrap_or_default();
+            runs.as_object()
+                .map(|r| r.values().cloned().collect::<Vec<_>>())
+                .unwrap_or_default()
+                .into_iter()
+                .map(move |mut run| {
+                    // The case's draw under `case`, the run's figures at the top.
+                    if let Some(o) = run.as_object_mut() {
+                        o.insert("case".into(), head.clone());
+                    }
+                    run
+                })
+        })
+        .collect();
+    let folder = dir.join("cases");
+    std::fs::create_dir_all(&folder)
+        .map_err(|e| input(format!("--out {}: cannot create: {e}", folder.display())))?;
+    let (shard, shards) = args.shard;
+    let name = format!(
+        "campaign-s{}-n{}-shard-{shard}-of-{shards}.parquet",
+        args.first_seed, args.cases
+    );
+    let staged = folder.join(format!(".{name}.{}", std::process::id()));
+    let written = crate::export::Table::from_json(&rows).write(&staged, &[("exc.campaign", &name)]);
+    match written.and_then(|()| Ok(std::fs::rename(&staged, folder.join(&name))?)) {
+        Ok(()) => Ok(()),
+        Err(e) => {
+            let _ = std::fs::remove_file(&staged);
+            Err(e)
+        }
+    }
 }
 
 /// The cycle setup of `case`: the base scenario with the case's draw, then the user's
@@ -332,7 +395,7 @@ fn index(runs: &[Run]) -> Vec<CaseRuns<'_>> {
     by_case
 }
 
-fn case_json(i: usize, case: &Case, runs: &CaseRuns<'_>, campaign: &Campaign) -> serde_json::Value {
+fn case_json(i: u64, case: &Case, runs: &CaseRuns<'_>, campaign: &Campaign) -> serde_json::Value {
     let runs: serde_json::Map<String, serde_json::Value> = runs
         .iter()
         .map(|(mode, run)| {

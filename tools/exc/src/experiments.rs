@@ -56,9 +56,28 @@ pub struct Args {
     /// depth reaches it without overload (4 more cycles per case).
     #[arg(long, requires = "campaign")]
     reachability: bool,
-    /// With `--campaign`: write the campaign's plots (SVG) into this directory.
+    /// With `--campaign`: write the campaign's plots (SVG) and its cases (Parquet, one
+    /// row per case and mode, in `DIR/cases/`) into this directory.
     #[arg(long, value_name = "DIR", requires = "campaign")]
     out: Option<PathBuf>,
+    /// With `--campaign`: run only the I-th of K slices (1 ≤ I ≤ K; case n is in slice
+    /// n mod K + 1), with the same draws as the whole, for a batch scheduler; the slices'
+    /// cases together are the campaign's.
+    #[arg(long, value_name = "I/K", requires = "campaign", value_parser = parse_shard)]
+    shard: Option<(u64, u64)>,
+}
+
+/// `I/K` with 1 ≤ I ≤ K ≤ 100000.
+fn parse_shard(text: &str) -> Result<(u64, u64), String> {
+    let parsed = text
+        .split_once('/')
+        .and_then(|(i, k)| Some((i.trim().parse::<u64>().ok()?, k.trim().parse::<u64>().ok()?)));
+    match parsed {
+        Some((i, k)) if (1..=k).contains(&i) && k <= 100_000 => Ok((i, k)),
+        _ => Err(format!(
+            "{text:?}: expected I/K with 1 ≤ I ≤ K ≤ 100000, e.g. 3/8"
+        )),
+    }
 }
 
 /// The thesis's payloads (t), nominal → modulated, Tables 4.1–4.4 as DESIGN §9 quotes
@@ -150,6 +169,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             out: args.out.as_deref(),
             json: args.json,
             reachability: args.reachability,
+            shard: args.shard.unwrap_or((1, 1)),
         });
     }
     if args.seeds == 0 || args.seeds > 1000 {

@@ -54,7 +54,7 @@ pub struct Args {
 }
 
 /// One column of a table.
-enum Column {
+pub(crate) enum Column {
     F64(Vec<Option<f64>>),
     I64(Vec<Option<i64>>),
     Bool(Vec<bool>),
@@ -74,17 +74,88 @@ impl Column {
 
 /// A table: named columns of equal length.
 #[derive(Default)]
-struct Table {
-    columns: Vec<(&'static str, Column)>,
+pub(crate) struct Table {
+    columns: Vec<(String, Column)>,
 }
 
 impl Table {
-    fn add(&mut self, name: &'static str, column: Column) -> &mut Self {
-        self.columns.push((name, column));
+    fn add(&mut self, name: &str, column: Column) -> &mut Self {
+        self.columns.push((name.to_owned(), column));
         self
     }
 
-    fn rows(&self) -> usize {
+    /// A table of JSON objects, one row each: nested objects flattened to dotted names
+    /// (`params.slope_deg`), arrays kept as JSON text. A column's type is that of its
+    /// first value that is not null (numbers are doubles); a value of another type, or
+    /// a key a row lacks, is null (text: empty).
+    pub(crate) fn from_json(rows: &[serde_json::Value]) -> Table {
+        use serde_json::Value;
+        fn flatten(prefix: &str, value: &Value, out: &mut Vec<(String, Value)>) {
+            match value {
+                Value::Object(map) => {
+                    for (k, v) in map {
+                        let name = if prefix.is_empty() {
+                            k.clone()
+                        } else {
+                            format!("{prefix}.{k}")
+                        };
+                        flatten(&name, v, out);
+                    }
+                }
+                Value::Array(_) => out.push((prefix.to_owned(), Value::String(value.to_string()))),
+                other => out.push((prefix.to_owned(), other.clone())),
+            }
+        }
+        let flat: Vec<std::collections::BTreeMap<String, Value>> = rows
+            .iter()
+            .map(|row| {
+                let mut out = Vec::new();
+                flatten("", row, &mut out);
+                out.into_iter().collect()
+            })
+            .collect();
+        let mut names: Vec<String> = Vec::new();
+        for row in &flat {
+            for name in row.keys() {
+                if !names.contains(name) {
+                    names.push(name.clone());
+                }
+            }
+        }
+        let mut table = Table::default();
+        for name in names {
+            let first = flat
+                .iter()
+                .filter_map(|r| r.get(&name))
+                .find(|v| !v.is_null());
+            let column = match first {
+                Some(Value::Bool(_)) => Column::Bool(
+                    flat.iter()
+                        .map(|r| r.get(&name).and_then(Value::as_bool).unwrap_or(false))
+                        .collect(),
+                ),
+                Some(Value::String(_)) => Column::Str(
+                    flat.iter()
+                        .map(|r| {
+                            r.get(&name)
+                                .and_then(Value::as_str)
+                                .unwrap_or("")
+                                .to_owned()
+                        })
+                        .collect(),
+                ),
+                _ => Column::F64(
+                    flat.iter()
+                        .map(|r| r.get(&name).and_then(Value::as_f64))
+                        .collect(),
+                ),
+            };
+            table.columns.push((parquet_name(&name), column));
+        }
+        table
+    }
+
+    pub(crate) fn rows(&self) -> usize {
         self.columns.first().map_or(0, |(_, c)| match c {
             Column::F64(v) => v.len(),
             Column::I64(v) => v.len(),
@@ -94,7 +165,7 @@ impl Table {
     }
 
     /// Writes the table as one Parquet file (one row group, Snappy).
-    fn write(&self, path: &Path, metadata: &[(&str, &str)]) -> anyhow::Result<()> {
+    pub(crate) fn write(&self, path: &Path, metadata: &[(&str, &str)]) -> anyhow::Result<()> {
         let fields: Vec<String> = self.columns.iter().map(|(n, c)| c.schema(n)).collect();
         let schema = Arc::new(parse_message_type(&format!(
             "message exc {{ {} }}",
@@ -146,6 +217,21 @@ impl Table {
         writer.close()?;
         Ok(())
     }
+}
+
+/// A column name the schema parser takes: letters, digits and `_` (a dotted JSON path
+/// becomes `params__slope_deg`).
+fn parquet_name(name: &str) -> String {
+    name.replace('.', "__")
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 /// The present values and the definition levels (1 present, 0 null) of an optional column.
@@ -479,6 +565,25 @@ mod tests {
         assert_eq!(clean("../etc/passwd"), "_.._etc_passwd");
         assert_eq!(clean("run 1/2"), "run_1_2");
         assert_eq!(clean(""), "_");
+    }
+
+    #[test]
+    fn json_rows_become_typed_columns() {
+        let rows = [
+            serde_json::json!({"seed": 1, "family": "flat", "params": {"slope_deg": 0.0}, "ok": true, "tags": [1, 2]}),
+            serde_json::json!({"seed": 2, "family": "slope", "params": {"slope_deg": 20.5}, "ok": false, "extra": 3}),
+        ];
+        let t = Table::from_json(&rows);
+        let names: Vec<&str> = t.columns.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            ["family", "ok", "params__slope_deg", "seed", "tags", "extra"]
+        );
+        assert!(matches!(&t.columns[5].1, Column::F64(v) if v == &vec![None, Some(3.0)]));
+        assert!(
+            matches!(&t.columns[4].1, Column::Str(v) if v == &vec!["[1,2]".to_owned(), String::new()])
+        );
+        assert_eq!(t.rows(), 2);
     }
 
     #[test]
