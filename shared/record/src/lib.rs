@@ -13,6 +13,8 @@
 //! * [`recover`] rewrites a truncated or damaged log into a complete, indexed one that every MCAP
 //!   reader accepts (`exc recover`).
 //!
+//! * [`live`]: the same schemas and JSON for the live view, and its decimation.
+//!
 //! What this crate is not: it does not subscribe to anything (the recorder process does)
 //! and it does not analyse (the report tool does).
 //!
@@ -28,6 +30,7 @@
 //! assert_eq!(read.messages[0].topic, "/machine_state");
 //! ```
 
+pub mod live;
 mod read;
 mod scan;
 mod schema;

@@ -12,7 +12,7 @@ use exc_messages::channels::{Channel, ChannelInfo};
 use exc_messages::{Message, Sample};
 
 use crate::LogError;
-use crate::schema::{encode_cloud, schema_for};
+use crate::schema::schema_for;
 
 /// Name of the metadata record with the recorder's counts.
 pub const RECORDER_METADATA: &str = "exc.recorder";
@@ -146,14 +146,7 @@ impl<W: Write + Seek> McapLog<W> {
     ) -> Result<(), LogError> {
         let channel_id = self.channel_id(info)?;
         let header = *sample.header();
-        self.buffer.clear();
-        let encoded = match sample {
-            Sample::Message(message) => message.write_json(&mut self.buffer),
-            Sample::Cloud(cloud, points) => {
-                serde_json::to_writer(&mut self.buffer, &encode_cloud(cloud, points))
-            }
-        };
-        encoded.map_err(|error| LogError::Encode {
+        crate::live::encode_sample(sample, &mut self.buffer).map_err(|error| LogError::Encode {
             channel: info.name.to_owned(),
             detail: error.to_string(),
         })?;

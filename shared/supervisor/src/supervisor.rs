@@ -35,6 +35,10 @@ pub struct SupervisorConfig {
     pub joint_limit_margin_rad: f64,
     /// Processes whose death or silence halts (their heartbeat `source` names).
     pub critical: Vec<String>,
+    /// Processes that only watch (the live view): their joining, stopping or death never
+    /// stops the machine. None of them may be critical.
+    #[serde(default)]
+    pub viewers: Vec<String>,
 }
 
 /// What the machine can do, from its parameters (`config/excavator.toml`): the joint
@@ -243,6 +247,20 @@ impl Supervisor {
                 return setting("supervisor.critical", format!("`{name}` is named twice"));
             }
         }
+        for (i, name) in config.viewers.iter().enumerate() {
+            if name.is_empty() || Name::new(name).as_str() != name {
+                return setting(
+                    "supervisor.viewers",
+                    format!("`{name}` is not a process name (1..=32 bytes)"),
+                );
+            }
+            if config.viewers[..i].contains(name) || config.critical.contains(name) {
+                return setting(
+                    "supervisor.viewers",
+                    format!("`{name}` is named twice, or is also critical"),
+                );
+            }
+        }
         let margin = config.joint_limit_margin_rad;
         if !(margin.is_finite() && (0.0..=0.5).contains(&margin)) {
             return Err(range_error(
@@ -326,6 +344,11 @@ impl Supervisor {
     /// stop, and the status says who started it (`Requested`, "<name> stopping") rather
     /// than the stale state that follows.
     pub fn on_heartbeat(&mut self, heartbeat: &Heartbeat, now_ns: u64) {
+        // A viewer comes and goes as it likes: nothing it does reaches the machine.
+        let source = heartbeat.header.source.as_str();
+        if self.config.viewers.iter().any(|v| v == source) {
+            return;
+        }
         if heartbeat.state == ProcessState::Stopping
             && self.status.state != SupervisorState::Starting
         {
@@ -624,7 +647,25 @@ mod tests {
             invalid_tolerance_ns: 5 * MS,
             joint_limit_margin_rad: 0.05,
             critical: vec!["controller".into(), "sensor-driver".into()],
+            viewers: vec!["foxglove".into()],
         }
+    }
+
+    #[test]
+    fn a_viewer_joins_late_and_leaves_without_stopping_the_machine() {
+        let mut s = running("enforce");
+        let late = 10_000 * MS;
+        s.on_heartbeat(&heartbeat("foxglove", ProcessState::Running), late);
+        s.on_heartbeat(&heartbeat("foxglove", ProcessState::Stopping), late + MS);
+        assert_eq!(
+            s.status().state,
+            SupervisorState::Enabled,
+            "{:?}",
+            s.status()
+        );
+        // Anyone else joining late still halts.
+        s.on_heartbeat(&heartbeat("intruder", ProcessState::Running), late + 2 * MS);
+        assert_eq!(s.status().halt_reason, HaltReason::UnknownProcess);
     }
 
     fn joints() -> MachineRange {

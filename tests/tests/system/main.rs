@@ -9,6 +9,7 @@ mod controller;
 mod experiments;
 mod launcher;
 mod learn;
+mod live;
 mod recorder;
 mod report;
 mod run;

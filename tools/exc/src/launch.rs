@@ -41,6 +41,11 @@ pub struct Args {
     /// Stop the set after this many seconds (default: run until Ctrl-C/SIGTERM).
     #[arg(long)]
     seconds: Option<f64>,
+    /// Also serve the set's channels live over the Foxglove WebSocket protocol
+    /// (`exc-foxglove`, not critical), on HOST:PORT (default 127.0.0.1:8765: loopback
+    /// unless you name another address).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = LIVE_VIEW_DEFAULT)]
+    pub foxglove: Option<String>,
     /// Start nothing: check what every process of the set needs (configuration, DBC,
     /// model card, CAN interface, candump log, shared memory, no set alive under the
     /// prefix), one line each; exit 2 if anything is missing or wrong.
@@ -386,7 +391,10 @@ const MAX_SECONDS: f64 = 31_536_000.0;
 const POLL: Duration = Duration::from_millis(20);
 
 pub fn main(args: Args) -> anyhow::Result<ExitCode> {
-    let set = load(&args.set)?;
+    let mut set = load(&args.set)?;
+    if let Some(addr) = &args.foxglove {
+        set.add_live_view(addr)?;
+    }
     if args.check {
         let prefix = ServicePrefix::from_env().map_err(|e| InputError(e.to_string()))?;
         let findings = preflight::check(&set, &prefix, &preflight::Probe::default());
@@ -422,7 +430,46 @@ fn supervise(
     supervise_with(set, prefix, heartbeats, seconds, &mut || Ok(None))
 }
 
+/// Where the live view listens when `--foxglove` names no address.
+pub const LIVE_VIEW_DEFAULT: &str = "127.0.0.1:8765";
+
 impl ProcessSet {
+    /// Adds the live view (`exc-foxglove --bind addr`) as the set's last process: started
+    /// when everything else runs, stopped first, and not critical (a viewer's failure
+    /// stops nothing).
+    pub fn add_live_view(&mut self, addr: &str) -> Result<(), InputError> {
+        let valid = addr
+            .rsplit_once(':')
+            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
+        if !valid {
+            return Err(InputError(format!(
+                "--foxglove {addr:?}: expected HOST:PORT, e.g. {LIVE_VIEW_DEFAULT}"
+            )));
+        }
+        let path = resolve_binary("exc-foxglove", Path::new(".")).ok_or_else(|| {
+            InputError("exc-foxglove not found beside exc or on PATH: cargo build --release".into())
+        })?;
+        if self.processes.iter().any(|p| p.spec.name == "foxglove") {
+            return Err(InputError(
+                "the set already has a process named foxglove".into(),
+            ));
+        }
+        self.processes.push(Resolved {
+            spec: ProcessSpec {
+                name: "foxglove".into(),
+                binary: "exc-foxglove".into(),
+                args: vec!["--bind".into(), addr.into()],
+                critical: false,
+                restart: Restart::Never,
+                restart_limit: None,
+                wait_ready: true,
+            },
+            path,
+            restart_limit: 0,
+        });
+        Ok(())
+    }
+
     /// Adapts the set before it starts: `edit(binary file name, args)` may change a
     /// process's arguments; it returns false to leave the process out.
     pub fn adapt(&mut self, mut edit: impl FnMut(&str, &mut Vec<String>) -> bool) {

@@ -67,6 +67,10 @@ pub struct Args {
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// Also serve the set's channels live over the Foxglove WebSocket protocol on
+    /// HOST:PORT (default 127.0.0.1:8765; loopback unless you name another address).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = launch::LIVE_VIEW_DEFAULT)]
+    foxglove: Option<String>,
 }
 
 /// How long the planner may have no plan for the next cycle before the run gives up.
@@ -98,6 +102,9 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         unsafe { std::env::set_var(exc_bus::realtime::RT_ENV, "off") };
     }
     let mut set = launch::load(&args.config)?;
+    if let Some(addr) = &args.foxglove {
+        set.add_live_view(addr)?;
+    }
     let config_dir = PathBuf::from("config");
     let setup = exc_headless::CycleSetup::load(&config_dir, &args.scenario, &args.sets)
         .map_err(|e| InputError(e.to_string()))?;

@@ -1,0 +1,107 @@
+"""An independent Foxglove WebSocket client (pip install websockets), not the SDK.
+
+Usage: foxglove_client.py PORT. Connects to ws://127.0.0.1:PORT with the SDK's
+subprotocol, collects the advertised channels, subscribes to a few, decodes their JSON
+messages, sends a malformed message and reads the server's answer, then opens a second
+client that subscribes to everything and never reads (a stalled viewer) while the first
+goes on receiving. Prints JSON: {"channels": {topic: {...}}, "received": {topic: n},
+"samples": {topic: message}, "after_garbage": status, "received_while_stalled": n}.
+"""
+
+import asyncio
+import json
+import struct
+import sys
+
+import websockets
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+WANTED = ["/machine_state", "/force_estimate", "/supervisor/status"]
+
+
+async def connect(port):
+    for _ in range(300):
+        try:
+            return await websockets.connect(
+                f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None
+            )
+        except OSError:
+            await asyncio.sleep(0.1)
+    raise SystemExit(f"no server on port {port}")
+
+
+async def advertised(ws, wanted, seconds):
+    channels = {}
+    loop = asyncio.get_running_loop()
+    end = loop.time() + seconds
+    while loop.time() < end and not all(t in channels for t in wanted):
+        try:
+            message = await asyncio.wait_for(ws.recv(), end - loop.time())
+        except asyncio.TimeoutError:
+            break
+        if isinstance(message, str):
+            data = json.loads(message)
+            if data.get("op") == "advertise":
+                for c in data["channels"]:
+                    channels[c["topic"]] = c
+    return channels
+
+
+async def main(port):
+    ws = await connect(port)
+    channels = await advertised(ws, WANTED, 30)
+    missing = [t for t in WANTED if t not in channels]
+    if missing:
+        raise SystemExit(f"not advertised: {missing} (advertised: {sorted(channels)})")
+    subscriptions = {i + 1: channels[t]["id"] for i, t in enumerate(WANTED)}
+    topic_of = {i + 1: t for i, t in enumerate(WANTED)}
+    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": sub, "channelId": chan} for sub, chan in subscriptions.items()]}))
+    received = {t: 0 for t in WANTED}
+    samples = {}
+
+    async def receive(seconds):
+        loop = asyncio.get_running_loop()
+        end = loop.time() + seconds
+        texts = []
+        while loop.time() < end:
+            try:
+                message = await asyncio.wait_for(ws.recv(), max(end - loop.time(), 0.01))
+            except asyncio.TimeoutError:
+                break
+            if isinstance(message, bytes) and message[0] == 1:
+                _, sub, _ = struct.unpack_from("<BIQ", message)
+                topic = topic_of.get(sub)
+                if topic:
+                    received[topic] += 1
+                    samples.setdefault(topic, json.loads(message[13:]))
+            elif isinstance(message, str):
+                texts.append(json.loads(message))
+        return texts
+
+    await receive(2)
+    await ws.send("this is not a protocol message")
+    after = [t for t in await receive(1) if t.get("op") == "status"]
+    # A second client subscribes to everything and stalls.
+    stalled = await connect(port)
+    everything = await advertised(stalled, [], 2)
+    everything.update(channels)
+    await stalled.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": i + 1, "channelId": c["id"]} for i, c in enumerate(everything.values())]}))
+    before = sum(received.values())
+    await receive(2)
+    result = {
+        "channels": {t: {k: c[k] for k in ("schemaName", "schemaEncoding", "encoding")}
+                     | {"schema_bytes": len(c.get("schema", ""))} for t, c in channels.items()},
+        "received": received,
+        "samples": samples,
+        "after_garbage": after[0] if after else None,
+        "received_while_stalled": sum(received.values()) - before,
+    }
+    print(json.dumps(result))
+    await stalled.close()
+    await ws.close()
+
+
+if __name__ == "__main__":
+    asyncio.run(main(int(sys.argv[1])))
