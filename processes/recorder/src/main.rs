@@ -5,14 +5,14 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, UNIX_EPOCH};
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
 
 use exc_bus::{AnySubscriber, Bus, Flow, ProcessLoop, RealtimeClock, Replay, monotonic_ns};
 use exc_messages::channels;
-use exc_record::McapLog;
+use exc_record::{McapLog, metadata};
 
 /// Record every channel to MCAP
 #[derive(Parser)]
@@ -24,35 +24,12 @@ struct Args {
     /// Close and flush a chunk at least this often, in ms (10-1000).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(10..=1000))]
     flush_ms: u64,
-    /// The machine this log is of, for `exc export`'s partitions (default: the
-    /// `EXC_MACHINE_ID` environment variable, else the host name).
+    /// The machine the log is of (`exc export` files it so; else the host name).
     #[arg(long, env = "EXC_MACHINE_ID")]
     machine: Option<String>,
-    /// More of the log's metadata, e.g. `--meta scenario=flat-clay` (`exc run` says what
-    /// the set digs; repeatable).
-    #[arg(long = "meta", value_name = "KEY=VALUE", value_parser = parse_meta)]
+    /// More of the log's metadata, e.g. `--meta scenario=flat-clay` (repeatable).
+    #[arg(long = "meta", value_name = "KEY=VALUE", value_parser = metadata::parse_meta)]
     meta: Vec<(String, String)>,
-}
-
-fn parse_meta(text: &str) -> Result<(String, String), String> {
-    match text.split_once('=') {
-        Some((key, value)) if !key.is_empty() => Ok((key.to_owned(), value.to_owned())),
-        _ => Err(format!("{text:?}: expected KEY=VALUE")),
-    }
-}
-
-/// The host's name (the machine id when none is given).
-fn host_name() -> String {
-    let mut buf = [0u8; 256];
-    // SAFETY: the buffer is valid for its length; gethostname NUL-terminates within it
-    // or truncates, and the last byte stays 0.
-    let ok = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len() - 1) } == 0;
-    let end = buf.iter().position(|b| *b == 0).unwrap_or(0);
-    if ok && end > 0 {
-        String::from_utf8_lossy(&buf[..end]).into_owned()
-    } else {
-        "unknown".to_owned()
-    }
 }
 
 /// How often waiting samples are moved to the log: 5 ms keeps a 1 kHz channel's queue
@@ -69,21 +46,9 @@ fn main() -> ExitCode {
 
 fn record(args: &Args) -> anyhow::Result<()> {
     let bus = Bus::open("recorder")?;
-    let unix_s = UNIX_EPOCH.elapsed().unwrap_or_default().as_secs_f64();
-    let machine = args.machine.clone().unwrap_or_else(host_name);
-    let (started_unix_s, started_ns) = (format!("{unix_s:.3}"), monotonic_ns().to_string());
-    let mut metadata = vec![
-        ("machine", machine.as_str()),
-        ("prefix", bus.prefix().as_str()),
-        ("started_unix_s", started_unix_s.as_str()),
-        ("started_monotonic_ns", started_ns.as_str()),
-        ("clock", "realtime"),
-    ];
-    for (key, value) in &args.meta {
-        metadata.retain(|(k, _)| k != key);
-        metadata.push((key.as_str(), value.as_str()));
-    }
-    let mut log = McapLog::create(&args.out, &metadata)?;
+    let (machine, prefix) = (args.machine.as_deref(), bus.prefix().as_str());
+    let metadata = metadata::recorder_metadata(machine, prefix, monotonic_ns(), &args.meta);
+    let mut log = McapLog::create(&args.out, &metadata::pairs(&metadata))?;
     let mut status = bus.publisher(&channels::RECORDER_STATUS)?;
     let mut subscribers: Vec<Box<dyn AnySubscriber>> = Vec::new();
     let process = ProcessLoop::new(&bus, &RealtimeClock)?;

@@ -31,6 +31,7 @@
 //! ```
 
 pub mod live;
+pub mod metadata;
 mod read;
 mod scan;
 mod schema;

@@ -29,6 +29,16 @@ pub fn encode_sample(sample: Sample<'_>, out: &mut Vec<u8>) -> Result<(), serde_
     }
 }
 
+/// `HOST:PORT` (an IPv6 host in brackets) as the live view binds it.
+pub fn parse_bind(text: &str) -> Result<(String, u16), String> {
+    text.rsplit_once(':')
+        .and_then(|(host, port)| {
+            let host = host.trim_start_matches('[').trim_end_matches(']');
+            (!host.is_empty()).then_some((host.to_owned(), port.parse::<u16>().ok()?))
+        })
+        .ok_or_else(|| format!("{text:?}: expected HOST:PORT, e.g. 127.0.0.1:8765"))
+}
+
 /// Why a decimator cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("max rate {0} Hz: must be finite and in (0, 1000]")]
@@ -85,6 +95,13 @@ impl Decimator {
     pub fn tallies(&self) -> &BTreeMap<&'static str, ChannelTally> {
         &self.channels
     }
+
+    /// Samples forwarded and thinned out, over every channel.
+    pub fn totals(&self) -> (u64, u64) {
+        self.channels
+            .values()
+            .fold((0, 0), |(f, d), t| (f + t.forwarded, d + t.decimated))
+    }
 }
 
 #[cfg(test)]
@@ -110,6 +127,15 @@ mod tests {
         assert_eq!(d.tallies()[fast].decimated, 950);
         assert_eq!(d.tallies()[slow].forwarded, 10);
         assert_eq!(d.tallies()[slow].decimated, 0);
+    }
+
+    #[test]
+    fn bind_addresses_are_host_and_port() {
+        assert_eq!(parse_bind("127.0.0.1:8765"), Ok(("127.0.0.1".into(), 8765)));
+        assert_eq!(parse_bind("[::1]:0"), Ok(("::1".into(), 0)));
+        for bad in ["8765", ":8765", "localhost:", "host:99999", "host:port"] {
+            assert!(parse_bind(bad).is_err(), "{bad}");
+        }
     }
 
     #[test]

@@ -438,14 +438,7 @@ impl ProcessSet {
     /// when everything else runs, stopped first, and not critical (a viewer's failure
     /// stops nothing).
     pub fn add_live_view(&mut self, addr: &str) -> Result<(), InputError> {
-        let valid = addr
-            .rsplit_once(':')
-            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
-        if !valid {
-            return Err(InputError(format!(
-                "--foxglove {addr:?}: expected HOST:PORT, e.g. {LIVE_VIEW_DEFAULT}"
-            )));
-        }
+        exc_record::live::parse_bind(addr).map_err(|e| InputError(format!("--foxglove {e}")))?;
         let path = resolve_binary("exc-foxglove", Path::new(".")).ok_or_else(|| {
             InputError("exc-foxglove not found beside exc or on PATH: cargo build --release".into())
         })?;
