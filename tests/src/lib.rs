@@ -183,19 +183,31 @@ pub fn eventually(timeout: Duration, mut condition: impl FnMut() -> bool) -> boo
     condition()
 }
 
+/// Whether Python can import `module`, the independent checker a test uses. Outside CI a
+/// missing one skips the check (and says so); in CI (CI=true) it fails the test, since
+/// `.ci/run` installs every checker.
+pub fn python_has(module: &str) -> bool {
+    let probe = Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .output();
+    if probe.map(|o| o.status.success()).unwrap_or(false) {
+        return true;
+    }
+    assert!(
+        std::env::var("CI").is_err(),
+        "CI needs the Python package {module}: pip install {module}"
+    );
+    eprintln!("SKIPPED the independent check: python3 -m pip install {module} to run it");
+    false
+}
+
 /// Reads `file` with the Python `mcap` package and returns what it saw: per topic the
 /// message count and the sequence numbers found in the JSON headers. `None` when the
 /// package is missing outside CI (the test then says it was skipped); in CI (CI=true) a
 /// missing package fails the test.
 pub fn python_read(file: &Path) -> Option<serde_json::Value> {
     let script = workspace().join("tests/python/read_mcap.py");
-    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
-    if !probe.map(|o| o.status.success()).unwrap_or(false) {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI needs the Python mcap reader: pip install mcap"
-        );
-        eprintln!("SKIPPED the independent check: python3 -m pip install mcap to run it");
+    if !python_has("mcap") {
         return None;
     }
     let output = Command::new("python3")
@@ -216,15 +228,7 @@ pub fn python_read(file: &Path) -> Option<serde_json::Value> {
 /// partitions: each row has its `machine`). `None` when the package is missing outside CI
 /// (the test then says it was skipped); in CI (CI=true) a missing package fails the test.
 pub fn duckdb_rows(dir: &Path, table: &str) -> Option<Vec<serde_json::Value>> {
-    let probe = Command::new("python3")
-        .args(["-c", "import duckdb"])
-        .output();
-    if !probe.map(|o| o.status.success()).unwrap_or(false) {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI needs DuckDB: pip install duckdb"
-        );
-        eprintln!("SKIPPED the independent check: python3 -m pip install duckdb to run it");
+    if !python_has("duckdb") {
         return None;
     }
     let output = Command::new("python3")

@@ -21,15 +21,7 @@ fn free_port() -> u16 {
 
 #[test]
 fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stalls() {
-    let probe = Command::new("python3")
-        .args(["-c", "import websockets"])
-        .output();
-    if !probe.map(|o| o.status.success()).unwrap_or(false) {
-        assert!(
-            std::env::var("CI").is_err(),
-            "CI needs the websockets client: pip install websockets"
-        );
-        eprintln!("SKIPPED: python3 -m pip install websockets to run it");
+    if !exc_system_tests::python_has("websockets") {
         return;
     }
     let port = free_port();
