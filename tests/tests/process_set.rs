@@ -1,7 +1,8 @@
 //! The process set as separate processes over iceoryx2: the fault matrix (`exc faults`:
 //! kill -9 of each process, sensor faults, force over the limit, freezes, each answered
 //! within its deadline), the driver's sources, `exc reset`, the recorder's log after a
-//! kill, the LiDAR features, the planner's depth limit, and a second writer refused.
+//! kill, the LiDAR features, the planner's depth limit, a second writer refused, and a
+//! recorded realtime run (real time wants the machine to itself).
 
 #![allow(clippy::unwrap_used)]
 
@@ -523,4 +524,52 @@ fn a_second_writer_with_the_sets_prefix_is_refused_and_the_set_digs_on() {
     assert!(count > 0);
     let status = statuses.latest().unwrap().unwrap();
     assert_eq!(status.state, SupervisorState::Enabled, "{status:?}");
+}
+
+#[test]
+fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
+    // Issue 13, finding 9: the driver's stop frames carried the last state's stamp (0
+    // before the first), and the independent reader found 371 "gaps" on
+    // /can/to_machine in a clean run; a log recorded over an existing 0644 file stayed
+    // 0644. It runs in real time: here, alone, not beside the system tests' campaigns.
+    let _alone = timed();
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    std::fs::write(&log, b"yesterday's log").unwrap();
+    std::fs::set_permissions(&log, std::fs::Permissions::from_mode(0o644)).unwrap();
+    exc_system_tests::exc_ok(&[
+        "run",
+        "--planner",
+        "taught",
+        "--record",
+        log.to_str().unwrap(),
+    ]);
+    let mode = std::fs::metadata(&log).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    let read = exc_record::read_log(&std::fs::read(&log).unwrap()).unwrap();
+    assert!(read.damage.is_empty() && read.truncated.is_none());
+    // Stop frames before the first state are stamped with the time they were sent.
+    let first = read
+        .topic("/can/to_machine")
+        .next()
+        .expect("frames to the machine");
+    assert!(first.log_time_ns > 0, "a frame stamped 0");
+    // Every gap the independent reader finds is a loss the recorder counted (a recorder
+    // that falls behind on a loaded machine drops and says so); none is an artefact of
+    // the stamps.
+    let recorder = &read.metadata[exc_record::RECORDER_METADATA];
+    if let Some(python) = exc_system_tests::python_read(&log) {
+        for (topic, entry) in python["topics"].as_object().unwrap() {
+            let channel = topic.trim_start_matches('/');
+            let dropped: u64 = recorder
+                .get(&format!("dropped.{channel}"))
+                .map_or(0, |d| d.parse().unwrap());
+            let gaps = entry["gaps"].as_u64().unwrap();
+            assert!(
+                gaps <= dropped,
+                "{topic}: {gaps} gaps, {dropped} dropped: {entry}"
+            );
+        }
+    }
 }
