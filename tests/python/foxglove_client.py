@@ -6,10 +6,15 @@ messages, sends a malformed message and reads the server's answer, then opens a 
 client that subscribes to everything and never reads (a stalled viewer) while the first
 goes on receiving. Prints JSON: {"channels": {topic: {...}}, "received": {topic: n},
 "samples": {topic: message}, "after_garbage": status, "received_while_stalled": n}.
+
+foxglove_client.py PORT --stall SECONDS: only the stalled viewer — subscribes to every
+channel, then reads nothing for SECONDS (or until the server goes away). Prints JSON:
+{"subscribed": n}.
 """
 
 import asyncio
 import json
+import socket
 import struct
 import sys
 
@@ -103,5 +108,36 @@ async def main(port):
     await ws.close()
 
 
+async def stall(port, seconds):
+    # A queue of one frame and a small socket buffer: once they are full the client reads
+    # nothing more, so the server's sends back up as a stalled viewer's would.
+    for _ in range(300):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        try:
+            sock.connect(("127.0.0.1", port))
+        except OSError:
+            sock.close()
+            await asyncio.sleep(0.1)
+            continue
+        ws = await websockets.connect(
+            f"ws://127.0.0.1:{port}", sock=sock, subprotocols=[SUBPROTOCOL],
+            max_size=None, max_queue=1)
+        break
+    else:
+        raise SystemExit(f"no server on port {port}")
+    channels = await advertised(ws, WANTED, 30)
+    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": i + 1, "channelId": c["id"]} for i, c in enumerate(channels.values())]}))
+    print(json.dumps({"subscribed": len(channels)}), flush=True)
+    try:
+        await asyncio.wait_for(ws.wait_closed(), seconds)
+    except asyncio.TimeoutError:
+        pass
+
+
 if __name__ == "__main__":
-    asyncio.run(main(int(sys.argv[1])))
+    if len(sys.argv) == 4 and sys.argv[2] == "--stall":
+        asyncio.run(stall(int(sys.argv[1]), float(sys.argv[3])))
+    else:
+        asyncio.run(main(int(sys.argv[1])))

@@ -1,11 +1,13 @@
 //! The process set as separate processes over iceoryx2: the fault matrix (`exc faults`:
 //! kill -9 of each process, sensor faults, force over the limit, freezes, each answered
 //! within its deadline), the driver's sources, `exc reset`, the recorder's log after a
-//! kill, the LiDAR features, the planner's depth limit, a second writer refused, and a
-//! recorded realtime run (real time wants the machine to itself).
+//! kill, the LiDAR features, the planner's depth limit, a second writer refused, a
+//! recorded realtime run, and a realtime run with a stalled live viewer (real time wants
+//! the machine to itself).
 
 #![allow(clippy::unwrap_used)]
 
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use exc_bus::{Bus, ServicePrefix};
@@ -571,5 +573,93 @@ fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
                 "{topic}: {gaps} gaps, {dropped} dropped: {entry}"
             );
         }
+    }
+}
+
+/// The summary line of `exc run --json`: cycles dug, halted, and the deadline misses of
+/// each process.
+fn run_summary(stdout: &[u8]) -> (u64, bool, std::collections::BTreeMap<String, u64>) {
+    let text = String::from_utf8_lossy(stdout);
+    let summary: serde_json::Value = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["summary"] == true)
+        .unwrap_or_else(|| panic!("no summary in {text}"));
+    let misses = summary["misses_by_process"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(name, m)| (name.clone(), m["misses"].as_u64().unwrap()))
+        .collect();
+    (
+        summary["cycles"].as_u64().unwrap(),
+        summary["halted"].as_bool().unwrap(),
+        misses,
+    )
+}
+
+#[test]
+fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
+    // Issue 16: a client that subscribes to everything and reads nothing must not cost
+    // the 1 kHz loop its deadlines. One realtime cycle without a viewer, then one with a
+    // stalled viewer, here, alone; the misses of each loop compared.
+    if !exc_system_tests::python_has("websockets") {
+        return;
+    }
+    let _alone = timed();
+    let run = |extra: &[&str]| {
+        Command::new(binary("exc"))
+            .args(["run", "--cycles", "1", "--json"])
+            .args(extra)
+            .current_dir(workspace())
+            .env(channels::PREFIX_ENV, unique_prefix("stall"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let baseline = run(&[]).wait_with_output().unwrap();
+    assert!(baseline.status.success());
+    let (cycles, halted, without) = run_summary(&baseline.stdout);
+    assert_eq!((cycles, halted), (1, false));
+
+    let port = exc_system_tests::free_port();
+    let viewed = run(&["--foxglove", &format!("127.0.0.1:{port}")]);
+    /// The stalled viewer goes when the test does, passed or not.
+    struct Stalled(std::process::Child);
+    impl Drop for Stalled {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let _stalled = Stalled(
+        Command::new("python3")
+            .arg(workspace().join("tests/python/foxglove_client.py"))
+            .args([&port.to_string(), "--stall", "120"])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let viewed = viewed.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&viewed.stderr);
+    assert!(viewed.status.success(), "{stderr}");
+    // The stall reached the server: the SDK's queue for the client filled.
+    assert!(
+        stderr.contains("outbox for client") && stderr.contains("full"),
+        "the viewer never backed up: {stderr}"
+    );
+    let (cycles, halted, with) = run_summary(&viewed.stdout);
+    assert_eq!((cycles, halted), (1, false), "{stderr}");
+    // ≈ 18,000 one-millisecond steps per loop; this machine's noise is tens of misses
+    // per run (12–98 measured for the whole set, with or without a viewer): a viewer
+    // that held the loop back would cost far more than 1 % of its steps.
+    for (process, before) in &without {
+        let after = with[process];
+        println!("{process}: {before} misses without a viewer, {after} with a stalled one");
+        assert!(
+            after <= before + 180,
+            "{process}: {before} misses without a viewer, {after} with a stalled one"
+        );
     }
 }

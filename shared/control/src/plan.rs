@@ -83,6 +83,8 @@ pub fn plan_message(
         trajectory_slope_rad: trajectory_slope_rad(poses),
         terrain_slope_rad,
         pattern: Default::default(),
+        from_features: false,
+        features_stamp_ns: 0,
     })
 }
 

@@ -367,6 +367,14 @@ pub struct NominalPlan {
     /// The force pattern predicted with the plan (empty when the planner has none).
     #[serde(default)]
     pub pattern: PlanPattern,
+    /// True when the plan was made from terrain features (a learned plan); false for a
+    /// taught plan or an invalid one.
+    #[serde(default)]
+    pub from_features: bool,
+    /// `stamp_ns` of those features: the terrain the plan is for (0 when not
+    /// `from_features`).
+    #[serde(default)]
+    pub features_stamp_ns: u64,
 }
 
 /// Joint references for the machine's servo, one per 1 ms step (controller output).

@@ -85,6 +85,8 @@ impl LearnedPlanner {
             cycle,
             valid: false,
             invalid_reason: Name::new(reason),
+            from_features: false,
+            features_stamp_ns: 0,
             ..*like
         };
         let features = match &self.latest {
@@ -129,7 +131,12 @@ impl LearnedPlanner {
             header,
             cycle,
         )
-        .map(|plan| NominalPlan { pattern, ..plan })
+        .map(|plan| NominalPlan {
+            pattern,
+            from_features: true,
+            features_stamp_ns: features.header.stamp_ns,
+            ..plan
+        })
         .unwrap_or_else(|e| invalid(&format!("plan: {e}")))
     }
 }
@@ -185,6 +192,10 @@ mod tests {
         let ground = |slope_deg: f64| {
             let slope_rad = f64::to_radians(slope_deg);
             TerrainFeatures {
+                header: Header {
+                    stamp_ns: 1_000_000 + slope_deg as u64,
+                    ..Default::default()
+                },
                 valid: true,
                 slope_rad,
                 line_slope: slope_rad.tan(),
@@ -200,6 +211,9 @@ mod tests {
             planner.observe(&ground(slope_deg));
             let plan = planner.plan(1, &NominalPlan::default());
             assert!(plan.valid, "{}", plan.invalid_reason.as_str());
+            // The plan names the terrain it was made for.
+            assert!(plan.from_features);
+            assert_eq!(plan.features_stamp_ns, 1_000_000 + slope_deg as u64);
             let p = &plan.pattern;
             // Every 50 ms over the normalised 6.5 s cut, as the experts' patterns.
             assert_eq!((p.mean_n.len(), p.sd_n.len()), (131, 131));

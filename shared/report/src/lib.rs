@@ -16,7 +16,8 @@
 use std::collections::BTreeMap;
 
 use exc_messages::{
-    ControllerStatus, CyclePhase, ForceEstimate, SimGroundTruth, SupervisorStatus, channels,
+    ControllerStatus, CyclePhase, ForceEstimate, NominalPlan, SimGroundTruth, SupervisorStatus,
+    TerrainFeatures, channels,
 };
 use exc_terrain::FeatureConfig;
 use plotters::prelude::*;
@@ -142,6 +143,10 @@ pub struct Analysis {
     /// The supervisor's events (timed from its first status: in lockstep it stamps them
     /// with its own monotonic clock).
     pub events: Vec<Event>,
+    /// Every terrain feature fit (s since the log's start, fit).
+    pub features: Vec<(f64, TerrainFeatures)>,
+    /// Every plan, in the order logged (the planner stamps plans with its own clock).
+    pub plans: Vec<NominalPlan>,
 }
 
 /// Reads `bytes` (an MCAP log); `strip` is the LiDAR feature extraction's digging strip
@@ -152,7 +157,13 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
     let cloud_topic = exc_record::topic_of(channels::POINT_CLOUD_NAME);
     let controller_topic = exc_record::topic_of(channels::CONTROLLER_STATUS.name);
     let supervisor_topic = exc_record::topic_of(channels::SUPERVISOR_STATUS.name);
+    let features_topic = exc_record::topic_of(channels::TERRAIN_FEATURES.name);
+    let plan_topic = exc_record::topic_of(channels::NOMINAL_PLAN.name);
     let mut a = Analysis::default();
+    // Features at their log time, timed once the log's start is known (they do not set
+    // it: a fit is not a control-loop sample).
+    let mut features: Vec<(u64, TerrainFeatures)> = Vec::new();
+    let mut plans: Vec<NominalPlan> = Vec::new();
     let (mut t0, mut t0_supervisor): (Option<u64>, Option<u64>) = (None, None);
     let mut last_ns = 0u64;
     let (mut last_force, mut last_truth) = (None::<u64>, None::<u64>);
@@ -173,6 +184,18 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
                     a.events.push(Event { t_s, text });
                 }
                 last_supervisor = Some(s);
+            }
+            return;
+        }
+        if topic == features_topic {
+            if let Ok(f) = serde_json::from_slice::<TerrainFeatures>(data) {
+                features.push((log_time, f));
+            }
+            return;
+        }
+        if topic == plan_topic {
+            if let Ok(p) = serde_json::from_slice::<NominalPlan>(data) {
+                plans.push(p);
             }
             return;
         }
@@ -251,6 +274,9 @@ pub fn analyse(bytes: &[u8], strip: &FeatureConfig) -> Result<Analysis, ReportEr
     a.truncated = summary.truncated;
     a.damage = summary.damage;
     a.duration_s = (last_ns - start) as f64 * 1e-9;
+    let since = |ns: u64| ns.saturating_sub(start) as f64 * 1e-9;
+    a.features = features.into_iter().map(|(ns, f)| (since(ns), f)).collect();
+    a.plans = plans;
     let profile = |(t, points): (f64, Vec<exc_messages::LidarPoint>)| {
         (t, exc_terrain::profile(&points, strip).0)
     };
@@ -410,6 +436,23 @@ impl Analysis {
             spans.push((spans.len() as u64, from, self.duration_s));
         }
         spans
+    }
+
+    /// The plan the controller followed in `cycle`: the last one logged for it.
+    pub fn plan_for(&self, cycle: u64) -> Option<&NominalPlan> {
+        self.plans.iter().rev().find(|p| p.cycle == cycle)
+    }
+
+    /// The terrain fit a plan was made from (s since the log's start, fit), when the log
+    /// has it.
+    pub fn features_of(&self, plan: &NominalPlan) -> Option<&(f64, TerrainFeatures)> {
+        plan.from_features
+            .then(|| {
+                self.features
+                    .iter()
+                    .find(|(_, f)| f.header.stamp_ns == plan.features_stamp_ns)
+            })
+            .flatten()
     }
 
     /// RMS of the estimate minus the pattern where the pattern is defined (N).
@@ -1000,6 +1043,49 @@ mod tests {
         assert_eq!(cycles[0].max_bucket_t, Some(3.9));
         assert!((cycles[1].dumped_t.unwrap() - 3.5).abs() < 1e-12);
         assert_eq!(cycles[0].peak_estimate_n, None);
+    }
+
+    #[test]
+    fn a_cycle_finds_its_last_plan_and_the_terrain_it_was_made_for() {
+        let plan = |cycle, tau_s, features_stamp_ns| NominalPlan {
+            cycle,
+            valid: true,
+            tau_s,
+            from_features: features_stamp_ns != 0,
+            features_stamp_ns,
+            ..Default::default()
+        };
+        let fit = |stamp_ns, slope_rad| TerrainFeatures {
+            header: exc_messages::Header {
+                stamp_ns,
+                ..Default::default()
+            },
+            valid: true,
+            slope_rad,
+            ..Default::default()
+        };
+        let a = Analysis {
+            plans: vec![
+                plan(0, 6.0, 400),
+                plan(1, 5.0, 10_900),
+                plan(1, 5.5, 11_200),
+            ],
+            features: vec![
+                (0.4, fit(400, 0.1)),
+                (10.9, fit(10_900, 0.2)),
+                (11.2, fit(11_200, 0.3)),
+            ],
+            ..Default::default()
+        };
+        assert_eq!(a.plan_for(0).unwrap().tau_s, 6.0);
+        // A re-plan for the same cycle replaces the first.
+        let p = a.plan_for(1).unwrap();
+        assert_eq!(p.tau_s, 5.5);
+        assert_eq!(a.features_of(p).unwrap(), &(11.2, fit(11_200, 0.3)));
+        assert!(a.plan_for(2).is_none());
+        // A taught plan, or a fit the log does not have.
+        assert!(a.features_of(&plan(3, 6.0, 0)).is_none());
+        assert!(a.features_of(&plan(3, 6.0, 7)).is_none());
     }
 
     #[test]

@@ -10,21 +10,12 @@ use std::process::{Command, Stdio};
 
 use exc_system_tests::{binary, unique_prefix, workspace};
 
-/// A TCP port nobody listens on now.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stalls() {
     if !exc_system_tests::python_has("websockets") {
         return;
     }
-    let port = free_port();
+    let port = exc_system_tests::free_port();
     let addr = format!("127.0.0.1:{port}");
     let run = Command::new(binary("exc"))
         .args([

@@ -104,7 +104,29 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
             );
             assert!(cycle["fill_ratio"].as_f64().unwrap() > 0.5, "{cycle}");
             assert_eq!(cycle["halted"], false, "{cycle}");
+            // The plan the cycle followed, and the terrain fit it was made from: seen
+            // before the cut began, and the slope the plan says it is for.
+            assert_eq!(cycle["plan_valid"], true, "{cycle}");
+            assert!(cycle["plan_tau_s"].as_f64().unwrap() > 1.0, "{cycle}");
+            assert!(
+                cycle["plan_pattern_peak_n"].as_f64().unwrap() > 50e3,
+                "{cycle}"
+            );
+            assert_eq!(cycle["features_valid"], true, "{cycle}");
+            let seen = cycle["features_t_s"].as_f64().unwrap();
+            assert!(seen <= cycle["start_s"].as_f64().unwrap() + 1e-9, "{cycle}");
+            let slope = |k: &str| cycle[k].as_f64().unwrap();
+            assert!(
+                (slope("plan_terrain_slope_rad") - slope("features_slope_rad")).abs() < 1e-12,
+                "{cycle}"
+            );
         }
+        // The second cut was planned for the trench the first one left.
+        let depth = |c: &serde_json::Value| c["features_max_depth_m"].as_f64().unwrap();
+        assert!(
+            depth(&exported[1]) < depth(&exported[0]) - 0.2,
+            "{exported:?}"
+        );
         let events = exc_system_tests::duckdb_rows(&dataset, "events").unwrap();
         assert!(
             events.iter().any(|e| e["text"]

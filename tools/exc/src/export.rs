@@ -57,7 +57,7 @@ pub struct Args {
 pub(crate) enum Column {
     F64(Vec<Option<f64>>),
     I64(Vec<Option<i64>>),
-    Bool(Vec<bool>),
+    Bool(Vec<Option<bool>>),
     Str(Vec<String>),
 }
 
@@ -66,7 +66,7 @@ impl Column {
         match self {
             Column::F64(_) => format!("OPTIONAL DOUBLE {name};"),
             Column::I64(_) => format!("OPTIONAL INT64 {name};"),
-            Column::Bool(_) => format!("REQUIRED BOOLEAN {name};"),
+            Column::Bool(_) => format!("OPTIONAL BOOLEAN {name};"),
             Column::Str(_) => format!("REQUIRED BYTE_ARRAY {name} (UTF8);"),
         }
     }
@@ -131,7 +131,7 @@ impl Table {
             let column = match first {
                 Some(Value::Bool(_)) => Column::Bool(
                     flat.iter()
-                        .map(|r| r.get(&name).and_then(Value::as_bool).unwrap_or(false))
+                        .map(|r| r.get(&name).and_then(Value::as_bool))
                         .collect(),
                 ),
                 Some(Value::String(_)) => Column::Str(
@@ -200,7 +200,9 @@ impl Table {
                         .write_batch(&present, Some(&levels), None)?;
                 }
                 Column::Bool(values) => {
-                    out.typed::<BoolType>().write_batch(values, None, None)?;
+                    let (present, levels) = optional(values);
+                    out.typed::<BoolType>()
+                        .write_batch(&present, Some(&levels), None)?;
                 }
                 Column::Str(values) => {
                     let bytes: Vec<ByteArray> = values
@@ -396,7 +398,7 @@ fn cycles(log: &Log, rated_kg: f64) -> Table {
             "halted",
             Column::Bool(
                 rows.iter()
-                    .map(|c| !halts_in(c.span_s).is_empty())
+                    .map(|c| Some(!halts_in(c.span_s).is_empty()))
                     .collect(),
             ),
         )
@@ -404,7 +406,90 @@ fn cycles(log: &Log, rated_kg: f64) -> Table {
             "halts",
             Column::Str(rows.iter().map(|c| halts_in(c.span_s).join("; ")).collect()),
         );
+    plan_and_terrain(a, &rows, &mut t);
     t
+}
+
+/// The plan each cycle followed and the terrain fit it was made from: `plan_*` and
+/// `features_*` columns, null where the log has none (an operator's log, a taught plan, a
+/// recorder started late).
+fn plan_and_terrain(a: &Analysis, rows: &[exc_report::CycleRow], t: &mut Table) {
+    use exc_messages::{NominalPlan, TerrainFeatures};
+    let plans: Vec<Option<&NominalPlan>> = rows.iter().map(|c| a.plan_for(c.cycle)).collect();
+    let fits: Vec<Option<&(f64, TerrainFeatures)>> = plans
+        .iter()
+        .map(|p| p.and_then(|p| a.features_of(p)))
+        .collect();
+    let plan_f =
+        |g: &dyn Fn(&NominalPlan) -> f64| Column::F64(plans.iter().map(|p| p.map(g)).collect());
+    let fit_f = |g: &dyn Fn(&TerrainFeatures) -> f64| {
+        Column::F64(fits.iter().map(|f| f.map(|(_, f)| g(f))).collect())
+    };
+    let dims = ["x_m", "z_m", "phi_rad"];
+    t.add(
+        "plan_valid",
+        Column::Bool(plans.iter().map(|p| p.map(|p| p.valid)).collect()),
+    )
+    .add(
+        "plan_invalid_reason",
+        Column::Str(
+            plans
+                .iter()
+                .map(|p| p.map_or(String::new(), |p| p.invalid_reason.to_string()))
+                .collect(),
+        ),
+    )
+    .add("plan_tau_s", plan_f(&|p| p.tau_s))
+    .add(
+        "plan_trajectory_slope_rad",
+        plan_f(&|p| p.trajectory_slope_rad),
+    )
+    .add("plan_terrain_slope_rad", plan_f(&|p| p.terrain_slope_rad));
+    for (k, dim) in dims.iter().enumerate() {
+        t.add(&format!("plan_start_{dim}"), plan_f(&|p| p.dims[k].start));
+        t.add(&format!("plan_goal_{dim}"), plan_f(&|p| p.dims[k].goal));
+    }
+    t.add(
+        "plan_pattern_peak_n",
+        Column::F64(
+            plans
+                .iter()
+                .map(|p| {
+                    p.and_then(|p| p.pattern.mean_n.as_slice().iter().copied().reduce(f64::max))
+                })
+                .collect(),
+        ),
+    )
+    .add(
+        "features_t_s",
+        Column::F64(fits.iter().map(|f| f.map(|(t, _)| *t)).collect()),
+    )
+    .add(
+        "features_valid",
+        Column::Bool(fits.iter().map(|f| f.map(|(_, f)| f.valid)).collect()),
+    )
+    .add("features_slope_rad", fit_f(&|f| f.slope_rad))
+    .add("features_max_depth_m", fit_f(&|f| f.max_depth_m))
+    .add("features_line_slope", fit_f(&|f| f.line_slope))
+    .add("features_line_offset_m", fit_f(&|f| f.line_offset_m))
+    .add(
+        "features_gaussian_amplitude_m",
+        fit_f(&|f| f.gaussian_amplitude_m),
+    )
+    .add(
+        "features_gaussian_center_m",
+        fit_f(&|f| f.gaussian_center_m),
+    )
+    .add("features_gaussian_sigma_m", fit_f(&|f| f.gaussian_sigma_m))
+    .add("features_fit_rms_m", fit_f(&|f| f.fit_rms_m))
+    .add(
+        "features_points_used",
+        Column::I64(
+            fits.iter()
+                .map(|f| f.map(|(_, f)| i64::from(f.points_used)))
+                .collect(),
+        ),
+    );
 }
 
 /// The truth sample nearest a time, on the report's 10 ms grid.
@@ -602,7 +687,7 @@ mod tests {
         t.add("run", Column::Str(vec!["a".into(), "b".into()]))
             .add("x", Column::F64(vec![Some(1.5), None]))
             .add("n", Column::I64(vec![None, Some(7)]))
-            .add("ok", Column::Bool(vec![true, false]));
+            .add("ok", Column::Bool(vec![Some(true), None]));
         t.write(&path, &[("exc.run", "a")]).unwrap();
         let reader = SerializedFileReader::new(File::open(&path).unwrap()).unwrap();
         assert_eq!(reader.metadata().file_metadata().num_rows(), 2);
@@ -612,6 +697,6 @@ mod tests {
             .map(|r| r.unwrap().to_string())
             .collect();
         assert_eq!(rows[0], "{run: \"a\", x: 1.5, n: null, ok: true}");
-        assert_eq!(rows[1], "{run: \"b\", x: null, n: 7, ok: false}");
+        assert_eq!(rows[1], "{run: \"b\", x: null, n: 7, ok: null}");
     }
 }
