@@ -59,7 +59,7 @@ fn every_fault_of_the_matrix_is_answered_within_its_deadline() {
             row["note"]
         );
     }
-    assert_eq!(rows.len(), 11, "{stdout}");
+    assert_eq!(rows.len(), 12, "{stdout}");
     for victim in ["controller", "planner", "sensor-driver"] {
         let row = by_name(&format!("kill-{victim}"));
         assert_eq!(row["halt_reason"], "ProcessDead", "{row}");
@@ -74,6 +74,11 @@ fn every_fault_of_the_matrix_is_answered_within_its_deadline() {
         "SupervisorOverrun"
     );
     assert!(by_name("kill-supervisor")["safe_ms"].as_f64().is_some());
+    // Lockstep: the driver waits for the dead supervisor's lease, then stops the step;
+    // before the fix it followed the unjudged steps the last lease still covered (9 of
+    // them, the first stop after 3.5 s).
+    let lockstep = by_name("kill-supervisor-lockstep");
+    assert!(lockstep["safe_ms"].as_f64().unwrap() < 400.0, "{lockstep}");
     let failed: Vec<&serde_json::Value> = rows.iter().filter(|r| r["pass"] != true).collect();
     assert!(failed.is_empty(), "{failed:#?}");
     assert!(out.status.success(), "exit code says pass");

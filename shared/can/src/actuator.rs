@@ -129,6 +129,9 @@ pub enum StopReason {
     NotFinite,
     /// An angle reference is outside the DBC's `[min|max]` for it (cannot be encoded).
     OutOfRange,
+    /// Lockstep: no lease judged the step within the driver's lease wait (the supervisor
+    /// is gone or stuck); written by [`ActuatorWriter::stop_frame`], never by the checks.
+    LeaseLate,
 }
 
 /// What [`ActuatorWriter::frame`] decided.
@@ -161,6 +164,8 @@ pub struct ActuatorStats {
     pub not_finite: u64,
     /// Stop frames: a reference was outside the DBC range.
     pub out_of_range: u64,
+    /// Stop frames: lockstep, no lease judged the step in time.
+    pub lease_late: u64,
     /// Leases whose `valid_until_ns` was clamped to `max_lease_horizon_ns`.
     pub leases_clamped: u64,
     /// Frames the DBC encoder refused although the checks passed; each was replaced by
@@ -180,6 +185,7 @@ impl ActuatorStats {
             StopReason::Hold => self.hold,
             StopReason::NotFinite => self.not_finite,
             StopReason::OutOfRange => self.out_of_range,
+            StopReason::LeaseLate => self.lease_late,
         }
     }
 
@@ -193,6 +199,7 @@ impl ActuatorStats {
             + self.hold
             + self.not_finite
             + self.out_of_range
+            + self.lease_late
     }
 
     fn count(&mut self, decision: Decision) {
@@ -206,6 +213,7 @@ impl ActuatorStats {
             Decision::Stop(StopReason::Hold) => &mut self.hold,
             Decision::Stop(StopReason::NotFinite) => &mut self.not_finite,
             Decision::Stop(StopReason::OutOfRange) => &mut self.out_of_range,
+            Decision::Stop(StopReason::LeaseLate) => &mut self.lease_late,
         };
         *counter = counter.saturating_add(1);
     }
@@ -389,20 +397,32 @@ impl ActuatorWriter {
                 self.last_followed_rad = Some(angle_ref_rad);
                 (frame, Decision::Follow)
             }
-            Err(reason) => {
-                let refs = self.stop_refs();
-                let frame = match self.codec.encode(&self.dbc, refs, ENABLE_STOP, counter) {
-                    Ok(frame) => frame,
-                    Err(_) => {
-                        self.stats.encode_failures = self.stats.encode_failures.saturating_add(1);
-                        self.fallback_stop
-                    }
-                };
-                (frame, Decision::Stop(reason))
-            }
+            Err(reason) => (self.encode_stop(counter), Decision::Stop(reason)),
         };
         self.stats.count(decision);
         (frame, decision)
+    }
+
+    /// A stop frame for `reason` whatever the checks say (a step the gate knows must not
+    /// be followed). Takes the next rolling-counter value and counts the decision.
+    pub fn stop_frame(&mut self, reason: StopReason) -> (CanFrame, Decision) {
+        let counter = self.counter;
+        self.counter = self.counter.wrapping_add(1);
+        let decision = Decision::Stop(reason);
+        let frame = self.encode_stop(counter);
+        self.stats.count(decision);
+        (frame, decision)
+    }
+
+    fn encode_stop(&mut self, counter: u8) -> CanFrame {
+        let refs = self.stop_refs();
+        match self.codec.encode(&self.dbc, refs, ENABLE_STOP, counter) {
+            Ok(frame) => frame,
+            Err(_) => {
+                self.stats.encode_failures = self.stats.encode_failures.saturating_add(1);
+                self.fallback_stop
+            }
+        }
     }
 
     /// The checks of the [module](crate::actuator) docs, in order: the references to

@@ -10,7 +10,8 @@
 //! | a joint command | one frame answering it, stamped with the state it answers |
 //! | a lease that turns enabled → disabled (a halt) | a stop frame at once |
 //! | realtime: no command for longer than a command stays fresh (a dead or frozen controller) | a stop frame every tick |
-//! | lockstep: a command whose step no lease covers yet | none yet: it waits for the lease that does, up to `lease_wait_ns` of wall time once the supervisor ever enabled, then a stop frame |
+//! | lockstep: a command whose step no lease covers yet | none yet: it waits for the lease that does, up to `lease_wait_ns` of wall time once the supervisor ever enabled, then a stop frame ([`LeaseLate`](StopReason::LeaseLate)) |
+//! | lockstep: a command no lease covers after a wait timed out, before a lease judged a later step | a stop frame at once (the supervisor is known to be late) |
 //!
 //! Lease and command ages run on the run's clock (`now_ns`): CLOCK_MONOTONIC in
 //! realtime, machine time (the newest state's stamp) in lockstep. Only the lease wait
@@ -168,6 +169,8 @@ pub struct DriverGate {
     ever_enabled: bool,
     /// The latest lease's stamp: in lockstep, the newest step the supervisor has judged.
     lease_stamp_ns: u64,
+    /// Lockstep: a lease wait timed out and no lease has come since.
+    supervisor_late: bool,
     stats: GateStats,
 }
 
@@ -187,6 +190,7 @@ impl DriverGate {
             lease_enabled: false,
             ever_enabled: false,
             lease_stamp_ns: 0,
+            supervisor_late: false,
             stats: GateStats::default(),
         }
     }
@@ -228,6 +232,7 @@ impl DriverGate {
         self.lease_enabled = lease.enabled;
         self.lease_stamp_ns = lease.header.stamp_ns;
         self.ever_enabled |= lease.enabled;
+        self.supervisor_late = false;
         self.writer.set_lease(lease, now_ns);
         if halted {
             self.waiting = None;
@@ -254,6 +259,10 @@ impl DriverGate {
         self.last_command_ns = now_ns;
         let stamp_ns = command.header.stamp_ns;
         if self.lockstep && self.lacks_lease(stamp_ns, now_ns) {
+            if self.supervisor_late && self.ever_enabled {
+                self.waiting = None;
+                return Some(self.stop(stamp_ns));
+            }
             // A step answered again (offered again) keeps its first wait.
             let since = match self.waiting {
                 Some((s, since)) if s == stamp_ns => since,
@@ -288,7 +297,10 @@ impl DriverGate {
         }
         self.waiting = None;
         self.stats.lease_wait_timeouts += 1;
-        Some(self.send(now_ns, stamp_ns))
+        // The step was never judged: stopped, whatever the last lease still allows in
+        // machine time (it covers steps the supervisor has not seen).
+        self.supervisor_late = true;
+        Some(self.stop(stamp_ns))
     }
 
     /// Lockstep: the step `stamp_ns` may not be answered yet — no usable lease (and the
@@ -311,6 +323,15 @@ impl DriverGate {
             self.last_state_ns
         } else {
             now_ns
+        }
+    }
+
+    fn stop(&mut self, stamp_ns: u64) -> Send {
+        let (frame, decision) = self.writer.stop_frame(StopReason::LeaseLate);
+        Send {
+            frame,
+            stamp_ns,
+            decision,
         }
     }
 
@@ -479,15 +500,28 @@ mod tests {
         // Offered again: the wait keeps its start.
         assert_eq!(g.on_command(&command(6 * MS), 6 * MS, 20_100 * MS), None);
         assert_eq!(g.on_tick(6 * MS, 20_000 * MS + LEASE_WAIT_NS), None);
-        // Past the wait, the supervisor is late: a stop frame for the step.
+        // Past the wait, the supervisor is late: a stop frame for the step, although
+        // the last lease is still valid in machine time (it never judged this step).
         let sent = g.on_tick(6 * MS, 20_001 * MS + LEASE_WAIT_NS).unwrap();
         assert_eq!(sent.stamp_ns, 6 * MS);
-        assert!(matches!(
-            sent.decision,
-            Decision::Follow | Decision::Stop(_)
-        ));
+        assert_eq!(sent.decision, Decision::Stop(StopReason::LeaseLate));
         let stats = g.stats();
         assert_eq!((stats.lease_waits, stats.lease_wait_timeouts), (2, 1));
+        // The supervisor is known to be late: the next unjudged step stops at once.
+        g.on_frames(&batch, 7 * MS);
+        let sent = g.on_command(&command(7 * MS), 7 * MS, 20_002 * MS + LEASE_WAIT_NS);
+        let sent = sent.expect("a stop at once, no second wait");
+        assert_eq!(
+            (sent.stamp_ns, sent.decision),
+            (7 * MS, Decision::Stop(StopReason::LeaseLate))
+        );
+        // A lease again (a supervisor back) ends that: the next step waits for its own.
+        assert_eq!(g.on_lease(&lease(true, 7 * MS), 7 * MS), None);
+        g.on_frames(&batch, 8 * MS);
+        assert_eq!(g.on_command(&command(8 * MS), 8 * MS, 30_000 * MS), None);
+        let sent = g.on_lease(&lease(true, 8 * MS), 8 * MS).unwrap();
+        assert_eq!((sent.decision, sent.stamp_ns), (Decision::Follow, 8 * MS));
+        assert_eq!(g.frames().lease_late, 2);
     }
 
     #[test]

@@ -72,7 +72,7 @@ pub use dbc::{
     SignalHandle, SignalKey,
 };
 pub use error::{CanError, DbcError};
-pub use gate::{DriverConfig, DriverConfigError, DriverGate, GateStats, Send};
+pub use gate::{DriverConfig, DriverConfigError, DriverGate, GateStats, LEASE_WAIT_NS, Send};
 pub use signal::{ByteOrder, Signal};
 pub use source::{
     Batch, CandumpReplay, FrameBackend, FrameSource, Polled, ReplayConfig, ReplayStats,

@@ -11,6 +11,7 @@
 //! |---|---|---|
 //! | kill -9 controller / planner / sensor driver | halt `process_dead` naming it, stop frame (none without a driver: the machine is not stepped) | `lease_ns` from the kill (wall) |
 //! | kill -9 supervisor (real time) | no halt can be said; the lease lapses and the driver sends stop frames | `lease_ns` + 2 ms (the driver's tick, this watcher's poll) from the kill (wall) |
+//! | kill -9 supervisor (lockstep) | the driver waits for a lease judging the step, then stops it and every later unjudged step; at most the step judged before the kill is followed | `LEASE_WAIT_NS` (350 ms) + 5 ms from the kill (wall) |
 //! | kill -9 recorder | nothing stops: the recorder is not critical | — |
 //! | pressure checksums wrong, IMU counters out of sequence, sensors silent | halt `invalid_data`, stop frame | [`SENSOR_FAULT_TO_SAFE_S`] of machine time |
 //! | estimated force over a lowered limit | halt `force_overload`, stop frame at the step the estimate crossed | 0 steps |
@@ -48,6 +49,10 @@ const LOWERED_FORCE_LIMIT_N: f64 = 100e3;
 /// A dead supervisor's last lease lapses `lease_ns` after it was issued; the driver's
 /// 1 ms tick and this command's 1 ms poll come on top.
 const LEASE_LAPSE_SLACK: Duration = Duration::from_millis(2);
+
+/// Lockstep supervisor death: the lease wait's start (a step after the kill), the
+/// driver's tick and the watcher's poll (estimate: 0.1–0.5 ms a step here, 1 ms each).
+const LEASE_WAIT_SLACK: Duration = Duration::from_millis(5);
 /// How long the frames after a halt are watched: each must be a stop.
 const AFTER_HALT: Duration = Duration::from_millis(50);
 /// How long a freeze lasts.
@@ -72,11 +77,12 @@ pub struct Args {
 }
 
 /// The faults, by name.
-pub const FAULTS: [&str; 11] = [
+pub const FAULTS: [&str; 12] = [
     "kill-controller",
     "kill-planner",
     "kill-sensor-driver",
     "kill-supervisor",
+    "kill-supervisor-lockstep",
     "kill-recorder",
     "checksum",
     "counter-skip",
@@ -151,7 +157,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
 fn print_table(rows: &[Row]) {
     let ms = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.1}"));
     println!(
-        "{:<19} {:<26} {:>9} {:>9} {:>8} {:>9}  result",
+        "{:<24} {:<26} {:>9} {:>9} {:>8} {:>9}  result",
         "fault", "halt", "detect ms", "safe ms", "clock", "limit ms"
     );
     for r in rows {
@@ -162,7 +168,7 @@ fn print_table(rows: &[Row]) {
         };
         let halt: String = halt.chars().take(26).collect();
         println!(
-            "{:<19} {:<26} {:>9} {:>9} {:>8} {:>9}  {}{}",
+            "{:<24} {:<26} {:>9} {:>9} {:>8} {:>9}  {}{}",
             r.fault,
             halt,
             ms(r.detected_ms),
@@ -281,6 +287,32 @@ impl Matrix {
                 row.safe_ms = seen.safe.map(ms);
                 row.pass = seen.safe_within(deadline);
                 row.note = "no supervisor is left to say a halt".into();
+            }
+            "kill-supervisor-lockstep" => {
+                // In lockstep the machine is not stepped while no lease covers the step:
+                // the driver waits for one up to `LEASE_WAIT_NS` of wall time (the
+                // supervisor's heartbeat deadline), then answers the step with a stop.
+                let set = self.start(fault, &self.config, Clock::Lockstep, &[], false)?;
+                set.dig(500)?;
+                set.drain();
+                let killed = Instant::now();
+                set.signal("supervisor", libc::SIGKILL)?;
+                let seen = set.halt_and_stop(killed, true);
+                let followed = set.followed_frames(AFTER_HALT);
+                // The wait starts at the first unjudged step's command (a lockstep step
+                // after the kill), ends at the driver's next 1 ms tick, and this watcher
+                // sees the frame within its 1 ms poll.
+                let deadline = Duration::from_nanos(exc_can::LEASE_WAIT_NS) + LEASE_WAIT_SLACK;
+                row.expected = "the lease wait ends: stop frames only".into();
+                row.deadline_ms = Some(ms(deadline));
+                row.safe_ms = seen.safe.map(ms);
+                // At most the step the supervisor judged before it died is followed.
+                row.pass =
+                    seen.safe_within(deadline) && seen.followed_before_safe <= 1 && followed == 0;
+                row.note = format!(
+                    "{} frame(s) followed before the stop, {followed} after it",
+                    seen.followed_before_safe
+                );
             }
             "kill-recorder" => {
                 let set = self.start(fault, &self.config, Clock::Lockstep, &[], true)?;
@@ -528,6 +560,8 @@ struct Seen {
     detected: Option<Duration>,
     safe: Option<Duration>,
     safe_machine_s: Option<f64>,
+    /// Frames followed between the fault and the first stop frame.
+    followed_before_safe: u64,
 }
 
 impl Seen {
@@ -662,8 +696,13 @@ impl FaultSet {
             && (seen.halt.is_none() || (stop_expected && seen.safe.is_none()))
         {
             while let Ok(Some(batch)) = self.to_machine.receive() {
-                if seen.safe.is_none() && self.is_stop(&batch) {
+                if seen.safe.is_some() {
+                    continue;
+                }
+                if self.is_stop(&batch) {
                     seen.safe = Some(since.elapsed());
+                } else {
+                    seen.followed_before_safe += 1;
                 }
             }
             if seen.halt.is_none()
