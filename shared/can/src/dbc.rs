@@ -164,6 +164,80 @@ impl MessageKey for MessageHandle {
     }
 }
 
+/// One message's frames from a fixed list of its data signals — every one of them, each
+/// once — checked when built, so that a frame is written without the lookups and the
+/// per-frame checks of [`Dbc::encode`]; the bytes are the same (tested). For the frames a
+/// simulator or a driver writes every millisecond. Holds copies of the signals: it does
+/// not borrow the [`Dbc`] it was built from.
+#[derive(Debug, Clone)]
+pub struct FrameEncoder<const N: usize> {
+    name: Arc<str>,
+    id: u32,
+    extended: bool,
+    len: u8,
+    id_crc: u8,
+    checksum_byte: usize,
+    counter: Signal,
+    signals: [Signal; N],
+}
+
+impl<const N: usize> FrameEncoder<N> {
+    /// The encoder of `message` with `signals` in this order; refused when a signal is
+    /// another message's, the counter or checksum, given twice, or one is missing.
+    pub fn new(
+        dbc: &Dbc,
+        message: MessageHandle,
+        signals: [SignalHandle; N],
+    ) -> Result<Self, CanError> {
+        let (_, m) = message.resolve(dbc)?;
+        let mut given = 0u64;
+        for key in &signals {
+            given_signal(message, m, key, &mut given)?;
+        }
+        all_given(m, given)?;
+        Ok(Self {
+            name: m.name.clone(),
+            id: m.id,
+            extended: m.extended,
+            len: m.len,
+            id_crc: m.id_crc,
+            checksum_byte: m.checksum_byte,
+            counter: m.counter_signal().clone(),
+            signals: signals.map(|key| m.signals[usize::from(key.signal)].clone()),
+        })
+    }
+
+    /// The frame of `values` (physical, in the order the encoder was built with) and
+    /// rolling counter `counter`; a value outside its signal's `[min, max]` (or NaN) is
+    /// refused, naming it, as [`Dbc::encode`] does.
+    pub fn encode(&self, values: [f64; N], counter: u8) -> Result<CanFrame, CanError> {
+        let mut data = [0u8; 8];
+        for (signal, value) in self.signals.iter().zip(values) {
+            let raw = signal.to_raw(value).ok_or_else(|| CanError::OutOfRange {
+                message: self.name.clone(),
+                signal: signal.name.clone(),
+                value,
+                min: signal.min,
+                max: signal.max,
+            })?;
+            signal.put_raw(&mut data, raw);
+        }
+        self.counter.put_raw(&mut data, i128::from(counter));
+        data[self.checksum_byte] = payload_checksum(
+            self.id_crc,
+            &data,
+            usize::from(self.len),
+            self.checksum_byte,
+        );
+        Ok(CanFrame {
+            id: self.id,
+            extended: self.extended,
+            len: self.len,
+            data,
+        })
+    }
+}
+
 /// A signal of one message of one [`Dbc`], resolved once ([`Dbc::signal_handle`]) so that
 /// encoding skips the name lookup. Only meaningful for the `Dbc` that gave it out; used
 /// with another message it is refused as an unknown signal.
@@ -207,13 +281,15 @@ impl SignalKey for SignalHandle {
 }
 
 /// A decoded frame: its message, counter and every signal's physical value. Holds no
-/// heap memory; values are indexed like [`Message::signals`].
+/// heap memory; values are indexed like [`Message::signals`]. Every signal was checked
+/// against its range when the frame was decoded; a value is computed from the payload
+/// when asked for (a frame's few signals are read, not a table of 64 filled).
 #[derive(Debug, Clone)]
 pub struct Decoded<'a> {
     message: &'a Message,
     handle: MessageHandle,
     counter: u8,
-    values: [f64; MAX_SIGNALS],
+    data: [u8; 8],
 }
 
 impl<'a> Decoded<'a> {
@@ -234,7 +310,7 @@ impl<'a> Decoded<'a> {
 
     /// Physical value of the signal named `signal`.
     pub fn get(&self, signal: &str) -> Option<f64> {
-        self.message.signal_index(signal).map(|i| self.values[i])
+        self.message.signal_index(signal).map(|i| self.at(i))
     }
 
     /// Physical value of a signal resolved by [`Dbc::signal_handle`] (`None` for a signal
@@ -242,17 +318,26 @@ impl<'a> Decoded<'a> {
     pub fn get_handle(&self, signal: SignalHandle) -> Option<f64> {
         signal
             .index_in(self.handle, self.message)
-            .map(|i| self.values[i])
+            .map(|i| self.at(i))
     }
 
     /// Physical value of signal `index` of [`Message::signals`].
     pub fn value(&self, index: usize) -> Option<f64> {
-        (index < self.message.signals.len()).then(|| self.values[index])
+        (index < self.message.signals.len()).then(|| self.at(index))
     }
 
     /// Every signal with its physical value, in DBC order (counter and checksum included).
     pub fn iter(&self) -> impl Iterator<Item = (&'a Signal, f64)> + '_ {
-        self.message.signals.iter().zip(self.values.iter().copied())
+        self.message
+            .signals
+            .iter()
+            .map(|signal| (signal, signal.physical(signal.raw(&self.data))))
+    }
+
+    /// Signal `index`'s value (`index` < the message's signal count).
+    fn at(&self, index: usize) -> f64 {
+        let signal = &self.message.signals[index];
+        signal.physical(signal.raw(&self.data))
     }
 }
 
@@ -379,40 +464,13 @@ impl Dbc {
         let mut given = 0u64;
         for (key, value) in values {
             let value = *value;
-            let index = key
-                .index_in(handle, m)
-                .ok_or_else(|| CanError::UnknownSignal {
-                    message: m.name.clone(),
-                    signal: key.describe(handle, m),
-                })?;
-            let signal = &m.signals[index];
-            if index == m.counter || index == m.checksum {
-                return Err(CanError::ReservedSignal {
-                    message: m.name.clone(),
-                    signal: signal.name.clone(),
-                });
-            }
-            // index < MAX_SIGNALS = 64, checked in `build`.
-            let bit = 1u64 << index;
-            if given & bit != 0 {
-                return Err(CanError::DuplicateSignal {
-                    message: m.name.clone(),
-                    signal: signal.name.clone(),
-                });
-            }
-            given |= bit;
+            let signal = &m.signals[given_signal(handle, m, key, &mut given)?];
             let raw = signal
                 .to_raw(value)
                 .ok_or_else(|| out_of_range(m, signal, value))?;
             signal.put_raw(&mut data, raw);
         }
-        if given != m.data_signals {
-            let missing = (m.data_signals & !given).trailing_zeros() as usize;
-            return Err(CanError::MissingSignal {
-                message: m.name.clone(),
-                signal: m.signals[missing].name.clone(),
-            });
-        }
+        all_given(m, given)?;
         m.counter_signal().put_raw(&mut data, i128::from(counter));
         data[m.checksum_byte] =
             payload_checksum(m.id_crc, &data, usize::from(m.len), m.checksum_byte);
@@ -449,12 +507,10 @@ impl Dbc {
                 found,
             });
         }
-        let mut values = [0.0; MAX_SIGNALS];
-        for (value, signal) in values.iter_mut().zip(&m.signals) {
+        for signal in &m.signals {
             let raw = signal.raw(&frame.data);
-            *value = signal.physical(raw);
             if raw < signal.raw_min || raw > signal.raw_max {
-                return Err(out_of_range(m, signal, *value));
+                return Err(out_of_range(m, signal, signal.physical(raw)));
             }
         }
         // The counter is unsigned and at most 8 bits wide (checked in `build`).
@@ -463,9 +519,54 @@ impl Dbc {
             message: m,
             handle,
             counter,
-            values,
+            data: frame.data,
         })
     }
+}
+
+/// The index of a signal given to be encoded, marked in `given`: refused when it is not
+/// `m`'s, is the counter or checksum, or was given before.
+fn given_signal(
+    handle: MessageHandle,
+    m: &Message,
+    key: &impl SignalKey,
+    given: &mut u64,
+) -> Result<usize, CanError> {
+    let index = key
+        .index_in(handle, m)
+        .ok_or_else(|| CanError::UnknownSignal {
+            message: m.name.clone(),
+            signal: key.describe(handle, m),
+        })?;
+    let signal = &m.signals[index];
+    if index == m.counter || index == m.checksum {
+        return Err(CanError::ReservedSignal {
+            message: m.name.clone(),
+            signal: signal.name.clone(),
+        });
+    }
+    // index < MAX_SIGNALS = 64, checked in `build`.
+    let bit = 1u64 << index;
+    if *given & bit != 0 {
+        return Err(CanError::DuplicateSignal {
+            message: m.name.clone(),
+            signal: signal.name.clone(),
+        });
+    }
+    *given |= bit;
+    Ok(index)
+}
+
+/// Every data signal of `m` was given: else the first missing one, named.
+fn all_given(m: &Message, given: u64) -> Result<(), CanError> {
+    if given == m.data_signals {
+        return Ok(());
+    }
+    let missing = (m.data_signals & !given).trailing_zeros() as usize;
+    Err(CanError::MissingSignal {
+        message: m.name.clone(),
+        signal: m.signals[missing].name.clone(),
+    })
 }
 
 fn out_of_range(m: &Message, signal: &Signal, value: f64) -> CanError {

@@ -68,8 +68,8 @@ pub use actuator::{
 };
 pub use counter::{CounterCheck, CounterChecks, CounterStatus, ErrorWindow};
 pub use dbc::{
-    CHECKSUM_SIGNAL, COUNTER_SIGNAL, Dbc, Decoded, MAX_SIGNALS, Message, MessageHandle, MessageKey,
-    SignalHandle, SignalKey,
+    CHECKSUM_SIGNAL, COUNTER_SIGNAL, Dbc, Decoded, FrameEncoder, MAX_SIGNALS, Message,
+    MessageHandle, MessageKey, SignalHandle, SignalKey,
 };
 pub use error::{CanError, DbcError};
 pub use gate::{DriverConfig, DriverConfigError, DriverGate, GateStats, LEASE_WAIT_NS, Send};

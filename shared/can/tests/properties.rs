@@ -190,3 +190,59 @@ fn bits_to_payload(bits: u64, intel: bool, start: u64, size: u64) -> u64 {
         .filter_map(|k| dbc_bit(intel, start, size, k))
         .fold(0u64, |acc, b| acc | 1 << b)
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// The IMU and pressure messages' encoders write what `Dbc::encode` writes, byte for
+    /// byte, and refuse what it refuses (values anywhere, in range or not, NaN included).
+    #[test]
+    fn a_frame_encoder_writes_what_the_dbc_writes(
+        which in 0usize..7,
+        a in prop_oneof![-1e8f64..1e8, -4.0f64..4.0, Just(f64::NAN)],
+        b in prop_oneof![-1e8f64..1e8, -4.0f64..4.0, Just(f64::NAN)],
+        counter in any::<u8>(),
+    ) {
+        use exc_can::{FrameEncoder, excavator, excavator::signal};
+        let dbc = dbc();
+        let (name, signals) = if which < 4 {
+            let imus = [excavator::IMU_BOOM, excavator::IMU_ARM, excavator::IMU_BUCKET, excavator::IMU_SWING];
+            (imus[which], [signal::ANGLE, signal::RATE])
+        } else {
+            (excavator::PRESSURES[which - 4], [signal::HEAD_PRESSURE, signal::ROD_PRESSURE])
+        };
+        let handle = dbc.handle(name).unwrap();
+        let keys = signals.map(|s| dbc.signal_handle(handle, s).unwrap());
+        let encoder = FrameEncoder::new(&dbc, handle, keys).unwrap();
+        let fast = encoder.encode([a, b], counter);
+        let generic = dbc.encode(handle, &[(keys[0], a), (keys[1], b)], counter);
+        match (fast, generic) {
+            (Ok(f), Ok(g)) => prop_assert_eq!(f, g),
+            (Err(f), Err(g)) => prop_assert_eq!(f.to_string(), g.to_string()),
+            (f, g) => prop_assert!(false, "encoder {f:?}, dbc {g:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_frame_encoder_refuses_a_signal_set_that_is_not_the_messages() {
+    use exc_can::{FrameEncoder, excavator, excavator::signal};
+    let dbc = dbc();
+    let imu = dbc.handle(excavator::IMU_BOOM).unwrap();
+    let angle = dbc.signal_handle(imu, signal::ANGLE).unwrap();
+    let rate = dbc.signal_handle(imu, signal::RATE).unwrap();
+    let counter = dbc.signal_handle(imu, exc_can::COUNTER_SIGNAL).unwrap();
+    let other = dbc.handle(excavator::IMU_ARM).unwrap();
+    let others = dbc.signal_handle(other, signal::RATE).unwrap();
+    let refused = |e: Result<FrameEncoder<2>, CanError>| e.unwrap_err().to_string();
+    let missing = FrameEncoder::new(&dbc, imu, [angle])
+        .unwrap_err()
+        .to_string();
+    assert!(missing.contains(signal::RATE), "{missing}");
+    assert!(refused(FrameEncoder::new(&dbc, imu, [angle, angle])).contains(signal::ANGLE));
+    assert!(
+        refused(FrameEncoder::new(&dbc, imu, [angle, counter])).contains(exc_can::COUNTER_SIGNAL)
+    );
+    assert!(refused(FrameEncoder::new(&dbc, imu, [angle, others])).contains("another message"));
+    assert!(FrameEncoder::new(&dbc, imu, [rate, angle]).is_ok());
+}

@@ -48,7 +48,7 @@
 use std::f64::consts::{SQRT_2, TAU};
 
 use exc_can::excavator::{self, signal};
-use exc_can::{CanError, Dbc, DbcError, MessageHandle, SignalHandle, SignalKey};
+use exc_can::{CanError, Dbc, DbcError, FrameEncoder, MessageHandle, SignalKey};
 use exc_messages::{CAN_BATCH_CAPACITY, CanFrame, CanFrameBatch, GnssPose};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -171,11 +171,10 @@ impl Bounds {
 }
 
 /// A message with two data signals (an IMU or a pressure pair) and its rolling counter.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct PairMessage {
     name: &'static str,
-    handle: MessageHandle,
-    signals: [SignalHandle; 2],
+    encoder: FrameEncoder<2>,
     bounds: [Bounds; 2],
     counter: u8,
 }
@@ -187,10 +186,10 @@ impl PairMessage {
             dbc.signal_handle(handle, s)
                 .map_err(|e| unknown(dbc, name, e))
         };
+        let keys = [signal(signals[0])?, signal(signals[1])?];
         Ok(Self {
             name,
-            handle,
-            signals: [signal(signals[0])?, signal(signals[1])?],
+            encoder: FrameEncoder::new(dbc, handle, keys).map_err(|e| unknown(dbc, name, e))?,
             bounds: [
                 Bounds::of(dbc, name, signals[0])?,
                 Bounds::of(dbc, name, signals[1])?,
@@ -202,16 +201,22 @@ impl PairMessage {
     /// Encodes `values` (clamped) with the next counter value and appends the frame.
     fn send(
         &mut self,
-        dbc: &Dbc,
         step: u64,
         values: [f64; 2],
         batch: &mut CanFrameBatch,
     ) -> Result<(), SensorError> {
-        let encoded = [
-            (self.signals[0], self.bounds[0].clamp(values[0])),
-            (self.signals[1], self.bounds[1].clamp(values[1])),
+        let clamped = [
+            self.bounds[0].clamp(values[0]),
+            self.bounds[1].clamp(values[1]),
         ];
-        let frame = encode(dbc, step, self.name, self.handle, &encoded, self.counter)?;
+        let frame = self
+            .encoder
+            .encode(clamped, self.counter)
+            .map_err(|source| SensorError::Encode {
+                step,
+                message: self.name,
+                source,
+            })?;
         self.counter = self.counter.wrapping_add(1);
         push(batch, step, frame)
     }
@@ -383,12 +388,12 @@ impl SensorModel {
             let angle =
                 excavator::wrap_angle(angles[k] + self.noise.imu_angle.sample(&mut self.rng));
             let rate = rates[k] + self.noise.imu_rate.sample(&mut self.rng);
-            imu.send(&self.dbc, step, [angle, rate], &mut batch)?;
+            imu.send(step, [angle, rate], &mut batch)?;
         }
         for (k, pressure) in self.pressures.iter_mut().enumerate() {
             let head = input.head_pressure_pa[k] + self.noise.pressure.sample(&mut self.rng);
             let rod = input.rod_pressure_pa[k] + self.noise.pressure.sample(&mut self.rng);
-            pressure.send(&self.dbc, step, [head, rod], &mut batch)?;
+            pressure.send(step, [head, rod], &mut batch)?;
         }
         if step.is_multiple_of(GNSS_PERIOD_STEPS) {
             self.send_gnss(step, &input.gnss, &mut batch)?;
