@@ -11,7 +11,7 @@
 //! | a lease that turns enabled → disabled (a halt) | a stop frame at once |
 //! | realtime: no command for longer than a command stays fresh (a dead or frozen controller) | a stop frame every tick |
 //! | lockstep: a command whose step no lease covers yet | none yet: it waits for the lease that does, up to `lease_wait_ns` of wall time once the supervisor ever enabled, then a stop frame ([`LeaseLate`](StopReason::LeaseLate)) |
-//! | lockstep: a command no lease covers after a wait timed out, before a lease judged a later step | a stop frame at once (the supervisor is known to be late) |
+//! | lockstep: a command no lease covers after a wait timed out, until a lease comes again | a stop frame at once (the supervisor is known to be late) |
 //!
 //! Lease and command ages run on the run's clock (`now_ns`): CLOCK_MONOTONIC in
 //! realtime, machine time (the newest state's stamp) in lockstep. Only the lease wait
@@ -169,7 +169,8 @@ pub struct DriverGate {
     ever_enabled: bool,
     /// The latest lease's stamp: in lockstep, the newest step the supervisor has judged.
     lease_stamp_ns: u64,
-    /// Lockstep: a lease wait timed out and no lease has come since.
+    /// Lockstep: a lease wait timed out and no lease has come since (so the supervisor
+    /// once enabled).
     supervisor_late: bool,
     stats: GateStats,
 }
@@ -259,7 +260,7 @@ impl DriverGate {
         self.last_command_ns = now_ns;
         let stamp_ns = command.header.stamp_ns;
         if self.lockstep && self.lacks_lease(stamp_ns, now_ns) {
-            if self.supervisor_late && self.ever_enabled {
+            if self.supervisor_late {
                 self.waiting = None;
                 return Some(self.stop(stamp_ns));
             }

@@ -277,7 +277,7 @@ impl Matrix {
                 set.drain();
                 let killed = Instant::now();
                 set.signal("supervisor", libc::SIGKILL)?;
-                let seen = set.halt_and_stop(killed, true);
+                let seen = set.stop_without_halt(killed);
                 // The last lease was issued up to a millisecond before the kill and lapses
                 // `lease_ns` after its stamp; the driver sees that at its next 1 ms tick,
                 // this watcher within its 1 ms poll.
@@ -297,7 +297,7 @@ impl Matrix {
                 set.drain();
                 let killed = Instant::now();
                 set.signal("supervisor", libc::SIGKILL)?;
-                let seen = set.halt_and_stop(killed, true);
+                let seen = set.stop_without_halt(killed);
                 let followed = set.followed_frames(AFTER_HALT);
                 // The wait starts at the first unjudged step's command (a lockstep step
                 // after the kill), ends at the driver's next 1 ms tick, and this watcher
@@ -691,10 +691,21 @@ impl FaultSet {
 
     /// From `since` (wall clock): the halt and the first stop frame, within 10 s.
     fn halt_and_stop(&self, since: Instant, stop_expected: bool) -> Seen {
+        self.watch(since, |seen| {
+            seen.halt.is_some() && (!stop_expected || seen.safe.is_some())
+        })
+    }
+
+    /// From `since` (wall clock): the first stop frame, within 10 s, where no halt can be
+    /// said (a dead supervisor).
+    fn stop_without_halt(&self, since: Instant) -> Seen {
+        self.watch(since, |seen| seen.safe.is_some())
+    }
+
+    /// Halts and stop frames from `since` until `done` says so, at most 10 s.
+    fn watch(&self, since: Instant, done: impl Fn(&Seen) -> bool) -> Seen {
         let mut seen = Seen::default();
-        while since.elapsed() < Duration::from_secs(10)
-            && (seen.halt.is_none() || (stop_expected && seen.safe.is_none()))
-        {
+        while since.elapsed() < Duration::from_secs(10) && !done(&seen) {
             while let Ok(Some(batch)) = self.to_machine.receive() {
                 if seen.safe.is_some() {
                     continue;
