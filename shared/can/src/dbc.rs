@@ -331,12 +331,15 @@ impl<'a> Decoded<'a> {
         self.message
             .signals
             .iter()
-            .map(|signal| (signal, signal.physical(signal.raw(&self.data))))
+            .map(|signal| (signal, self.value_of(signal)))
     }
 
     /// Signal `index`'s value (`index` < the message's signal count).
     fn at(&self, index: usize) -> f64 {
-        let signal = &self.message.signals[index];
+        self.value_of(&self.message.signals[index])
+    }
+
+    fn value_of(&self, signal: &Signal) -> f64 {
         signal.physical(signal.raw(&self.data))
     }
 }

@@ -446,13 +446,12 @@ impl Analysis {
     /// The terrain fit a plan was made from (s since the log's start, fit), when the log
     /// has it.
     pub fn features_of(&self, plan: &NominalPlan) -> Option<&(f64, TerrainFeatures)> {
-        plan.from_features
-            .then(|| {
-                self.features
-                    .iter()
-                    .find(|(_, f)| f.header.stamp_ns == plan.features_stamp_ns)
-            })
-            .flatten()
+        if !plan.from_features {
+            return None;
+        }
+        self.features
+            .iter()
+            .find(|(_, f)| f.header.stamp_ns == plan.features_stamp_ns)
     }
 
     /// RMS of the estimate minus the pattern where the pattern is defined (N).
