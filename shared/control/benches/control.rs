@@ -111,9 +111,16 @@ fn benches(c: &mut Criterion) {
         b.iter(|| model.kinematics.inverse_ignoring_limits(black_box(&pose)))
     });
 
-    let mut controller =
-        Controller::new(&params, &control, dmp, pattern, 1.0, ControlMode::Modulated)
-            .expect("controller");
+    let medium = control.medium("clay").expect("clay");
+    let mut controller = Controller::new(
+        &params,
+        &control,
+        dmp,
+        pattern,
+        medium,
+        ControlMode::Modulated,
+    )
+    .expect("controller");
     controller.set_plan(&nominal).expect("plan");
     let mut k = 0u64;
     c.bench_function("controller_step", |b| {

@@ -103,6 +103,38 @@ pub struct ModulationConfig {
     pub pattern_scale: BTreeMap<String, f64>,
     /// The online estimate of that scale (`modulated-adaptive`).
     pub adaptive: AdaptiveScale,
+    /// The fill followed besides the force (`crate::fill`).
+    pub fill: FillConfig,
+}
+
+/// What the controller is told of the soil it digs, by its preset's name (as an operator
+/// knows "clay", not its drawn strength): the pattern's medium scale and the bank density
+/// the swept fill is weighed with (`None`: the fill is not followed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Medium {
+    /// The thesis's medium factor on the pattern.
+    pub pattern_scale: f64,
+    /// Bank density, kg/m³.
+    pub bank_density_kg_per_m3: Option<f64>,
+}
+
+/// The cut's fill followed while it is dug (`crate::fill`): the swept soil's mass against
+/// `target_ratio` × rated load × the share of its sweep the nominal plan has made by then.
+/// Behind it the path sinks along the surface normal at `rate_m_s` × the difference (as a
+/// share of rated load), ahead of it it rises, by at most `max_offset_m`; once the reflex
+/// has retracted from a strike in the cut it only rises.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FillConfig {
+    /// The integral: the path moves along the surface normal at this × the fill error
+    /// (m/s per unit share of rated load), [0, 20]; 0 = off.
+    pub rate_m_s: f64,
+    /// The most the integral moves the path, m, [0, 2].
+    pub max_offset_m: f64,
+    /// The fill aimed at, × rated load, (0, 3].
+    pub target_ratio: f64,
+    /// Bank density per soil preset (kg/m³): the swept volume's mass.
+    pub bank_density_kg_per_m3: BTreeMap<String, f64>,
 }
 
 /// Where a learned plan's pattern comes from.
@@ -214,6 +246,28 @@ impl ControlConfig {
             })
     }
 
+    /// What the controller is told of the soil preset `preset`: its pattern scale and
+    /// bank density; an unknown preset is an error naming the key.
+    pub fn medium(&self, preset: &str) -> Result<Medium, ControlError> {
+        Ok(Medium {
+            pattern_scale: self.pattern_scale(preset)?,
+            bank_density_kg_per_m3: Some(self.fill_density(preset)?),
+        })
+    }
+
+    /// The bank density the fill is weighed with for a soil preset; an unknown preset is
+    /// an error naming it.
+    pub fn fill_density(&self, preset: &str) -> Result<f64, ControlError> {
+        let known = &self.modulation.fill.bank_density_kg_per_m3;
+        known.get(preset).copied().ok_or_else(|| ControlError::Config {
+            origin: "control.toml".into(),
+            reason: format!(
+                "`modulation.fill.bank_density_kg_per_m3.{preset}` is missing: known presets are {}",
+                known.keys().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        })
+    }
+
     fn validate(&self) -> Result<(), String> {
         self.observer
             .validate()
@@ -251,6 +305,32 @@ impl ControlConfig {
             }
         };
         at_most("modulation.contact_force_n", m.contact_force_n, 1e6, "N")?;
+        let f = &m.fill;
+        if !(f.rate_m_s.is_finite() && (0.0..=20.0).contains(&f.rate_m_s)) {
+            return Err(format!(
+                "`modulation.fill.rate_m_s` = {} must be in [0, 20] m/s",
+                f.rate_m_s
+            ));
+        }
+        if !(f.max_offset_m.is_finite() && (0.0..=2.0).contains(&f.max_offset_m)) {
+            return Err(format!(
+                "`modulation.fill.max_offset_m` = {} must be in [0, 2] m",
+                f.max_offset_m
+            ));
+        }
+        if !(f.target_ratio.is_finite() && f.target_ratio > 0.0 && f.target_ratio <= 3.0) {
+            return Err(format!(
+                "`modulation.fill.target_ratio` = {} must be in (0, 3]",
+                f.target_ratio
+            ));
+        }
+        for (preset, rho) in &f.bank_density_kg_per_m3 {
+            if !(rho.is_finite() && (500.0..=5000.0).contains(rho)) {
+                return Err(format!(
+                    "`modulation.fill.bank_density_kg_per_m3.{preset}` = {rho} must be in [500, 5000] kg/m³"
+                ));
+            }
+        }
         for (preset, scale) in &m.pattern_scale {
             if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
                 return Err(format!(
@@ -321,6 +401,9 @@ mod tests {
         assert!(c.pattern_scale("gravel").is_ok());
         let e = c.pattern_scale("peat").unwrap_err().to_string();
         assert!(e.contains("pattern_scale.peat"), "{e}");
+        assert_eq!(c.fill_density("clay").unwrap(), 2000.0);
+        let e = c.fill_density("peat").unwrap_err().to_string();
+        assert!(e.contains("bank_density_kg_per_m3.peat"), "{e}");
     }
 
     #[test]
@@ -357,6 +440,14 @@ mod tests {
             ("trigger = ", "trigger = 0.0 #", "reflex.trigger"),
             ("release = ", "release = 1.9 #", "reflex.release"),
             ("lead_s = ", "lead_s = -1 #", "reflex.lead_s"),
+            ("rate_m_s = ", "rate_m_s = -1 #", "fill.rate_m_s"),
+            ("max_offset_m = ", "max_offset_m = 3 #", "fill.max_offset_m"),
+            ("target_ratio = ", "target_ratio = 0 #", "fill.target_ratio"),
+            (
+                "sand = 1700.0",
+                "sand = 17.0",
+                "bank_density_kg_per_m3.sand",
+            ),
         ] {
             assert!(SHIPPED.contains(from), "{from}");
             let text = SHIPPED.replacen(from, to, 1);

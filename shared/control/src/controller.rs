@@ -11,7 +11,8 @@ use exc_observer::{MomentumObserver, ObserverInput};
 use nalgebra::{Vector2, Vector3};
 
 use crate::ControlError;
-use crate::config::{ControlConfig, StateChecks};
+use crate::config::{ControlConfig, Medium, StateChecks};
+use crate::fill::{FillReference, SweptFill};
 use crate::plan::tip_dmp_of;
 use crate::reflex::{MachineLimits, ReflexInput, ReflexOutput, StrikeReflex};
 use crate::transfer::{JointMove, MAX_SETTLE_S, Stage, TransferConfig};
@@ -118,6 +119,25 @@ struct ActivePlan {
     reflex_vec: Vector2<f64>,
     reflex_dir: Vector2<f64>,
     reflex_retracting: bool,
+    /// The ground the plan was made for (empty for a taught plan).
+    ground: exc_messages::GroundProfile,
+    /// The soil swept since contact (modulated modes with the fill followed).
+    swept: Option<SweptFill>,
+    /// How far the fill's integral has moved the path along the surface normal (m, up
+    /// positive), and the fill error of this step (share of rated load, behind positive).
+    fill_offset_m: f64,
+    fill_behind: f64,
+}
+
+/// The fill followed besides the force (`crate::fill`), for one medium.
+#[derive(Debug, Clone, PartialEq)]
+struct FillFollow {
+    rate_m_s: f64,
+    max_offset_m: f64,
+    target_ratio: f64,
+    /// Width × bank density / rated load: the fill ratio per m² of swept area.
+    ratio_per_m2: f64,
+    reference: FillReference,
 }
 
 /// State checks → momentum observer → force-pattern modulator → DMP step → inverse
@@ -160,6 +180,11 @@ pub struct Controller {
     reflex: StrikeReflex,
     /// Where each plan's pattern comes from.
     patterns: Patterns,
+    /// The fill settings; `fill` is set once the medium's density is known.
+    fill_config: crate::config::FillConfig,
+    bucket_width_m: f64,
+    rated_load_kg: f64,
+    fill: Option<FillFollow>,
 }
 
 /// The approach to a plan's start ends at ground contact only this close above the start
@@ -201,21 +226,39 @@ pub fn plan_pattern(plan: &NominalPlan) -> Result<Option<ForcePattern>, String> 
         .map_err(|e| format!("pattern: {e}"))
 }
 
+/// The fill timing of a plan: its nominal tip path, rolled out at 10 ms.
+fn plan_fill_reference(
+    dmp: &TipDmp,
+    terrain_slope_rad: f64,
+    ground: &exc_messages::GroundProfile,
+) -> FillReference {
+    let tau = dmp.dims[0].tau_s();
+    let x = dmp.dims[0].rollout(0.01, tau);
+    let z = dmp.dims[1].rollout(0.01, tau);
+    let path: Vec<(f64, f64, f64)> = x
+        .iter()
+        .zip(&z)
+        .map(|(&(t, x), &(_, z))| (t, x, z))
+        .collect();
+    FillReference::from_path_on(&path, terrain_slope_rad, ground)
+}
+
 fn hold_name(reason: &str) -> Name {
     Name::new(reason)
 }
 
 impl Controller {
     /// A controller of the machine `params` describe, following `patterns` (one pattern,
-    /// or each plan's terrain's) × `pattern_scale` (the medium factor).
+    /// or each plan's terrain's) × the medium's scale, and the fill weighed at its density.
     pub fn new(
         params: &MachineParams,
         config: &ControlConfig,
         dmp: DmpConfig,
         patterns: impl Into<Patterns>,
-        pattern_scale: f64,
+        medium: Medium,
         mode: ControlMode,
     ) -> Result<Self, ControlError> {
+        let pattern_scale = medium.pattern_scale;
         let model = &ExcavatorModel::new(params).map_err(|e| ControlError::Config {
             origin: "excavator.toml".into(),
             reason: e.to_string(),
@@ -263,7 +306,7 @@ impl Controller {
                 ),
             });
         }
-        Ok(Self {
+        let mut controller = Self {
             kinematics: model.kinematics,
             limits: model.kinematics.limits,
             checks: config.state,
@@ -294,7 +337,50 @@ impl Controller {
             ),
             reflex: StrikeReflex::new(config.reflex),
             patterns,
-        })
+            fill_config: config.modulation.fill.clone(),
+            bucket_width_m: params.bucket.width_m,
+            rated_load_kg: params.bucket.rated_load_kg,
+            fill: None,
+        };
+        if let Some(density) = medium.bank_density_kg_per_m3 {
+            controller.set_fill_density(density)?;
+        }
+        Ok(controller)
+    }
+
+    /// The fill the current cut has swept so far, × rated load (`None` before contact or
+    /// without a medium's density).
+    pub fn swept_fill_ratio(&self) -> Option<f64> {
+        let fill = self.fill.as_ref()?;
+        let swept = self.plan.as_ref()?.swept.as_ref()?;
+        Some(swept.area_m2() * fill.ratio_per_m2)
+    }
+
+    /// Follows the fill as well as the force (modulated modes, `modulation.fill.rate_m_s`
+    /// > 0), weighing the swept soil at `bank_density_kg_per_m3` (the medium's).
+    fn set_fill_density(&mut self, bank_density_kg_per_m3: f64) -> Result<(), ControlError> {
+        if !(bank_density_kg_per_m3.is_finite()
+            && (500.0..=5000.0).contains(&bank_density_kg_per_m3))
+        {
+            return Err(ControlError::Config {
+                origin: "control.toml".into(),
+                reason: format!(
+                    "bank density {bank_density_kg_per_m3} kg/m³ is outside [500, 5000]"
+                ),
+            });
+        }
+        let c = &self.fill_config;
+        self.fill = (c.rate_m_s > 0.0).then(|| FillFollow {
+            rate_m_s: c.rate_m_s,
+            max_offset_m: c.max_offset_m,
+            target_ratio: c.target_ratio,
+            ratio_per_m2: self.bucket_width_m * bank_density_kg_per_m3 / self.rated_load_kg,
+            reference: self.plan.as_ref().map_or_else(
+                || FillReference::from_path(&[], 0.0),
+                |p| plan_fill_reference(&p.dmp, p.terrain_slope_rad, &p.ground),
+            ),
+        });
+        Ok(())
     }
 
     /// The controller the configuration directory `dir` describes (control.toml,
@@ -325,8 +411,8 @@ impl Controller {
         };
         let params = MachineParams::load(dir.join("excavator.toml"))
             .map_err(|e| config_error("excavator.toml", e.to_string()))?;
-        let scale = control.pattern_scale(soil)?;
-        Self::new(&params, &control, dmp, patterns, scale, mode)
+        let medium = control.medium(soil)?;
+        Self::new(&params, &control, dmp, patterns, medium, mode)
     }
 
     /// Starts a cycle on `plan` from its beginning: once a transfer in progress has poured,
@@ -353,6 +439,10 @@ impl Controller {
                         .map_err(|e| ControlError::Plan(e.to_string()))?;
                 }
                 self.reflex.reset();
+                if let Some(fill) = self.fill.as_mut() {
+                    fill.reference =
+                        plan_fill_reference(&dmp, plan.terrain_slope_rad, &plan.ground);
+                }
                 self.modulator.set_pattern(pattern);
                 self.plan = Some(ActivePlan {
                     cycle: plan.cycle,
@@ -371,6 +461,10 @@ impl Controller {
                     reflex_vec: Vector2::zeros(),
                     reflex_dir: Vector2::new(0.0, 1.0),
                     reflex_retracting: false,
+                    ground: plan.ground,
+                    swept: None,
+                    fill_offset_m: 0.0,
+                    fill_behind: 0.0,
                 });
                 Ok(())
             }
@@ -516,26 +610,40 @@ impl Controller {
 
         // The pattern's clock starts at ground contact and maps the rest of the plan onto
         // the pattern's normalised duration (a plan that starts at contact maps 1:1).
+        let measured = self
+            .kinematics
+            .forward(&Vector3::from(state.joint_angle_rad));
+        let tip = Vector2::new(measured.x_m, measured.z_m);
         if plan.contact_at_s.is_none() && observed.force_norm_n > self.contact_force_n {
             plan.contact_at_s = Some(plan.elapsed_s);
+            plan.swept = Some(SweptFill::start_on(
+                tip,
+                plan.terrain_slope_rad,
+                &plan.ground,
+            ));
         }
         let tau = plan.dmp.dims[0].tau_s();
         let duration = self.modulator.pattern().duration_s();
         let pattern_time_s = plan
             .contact_at_s
             .map(|t0| (plan.elapsed_s - t0) * duration / (tau - t0).max(1.0));
+        let swept_m2 = plan.swept.as_mut().map(|s| s.step(tip));
         let (phase, modulation) = match pattern_time_s {
             None => (CyclePhase::Approach, ModulatorOutput::default()),
             Some(t) if t > duration => (CyclePhase::Finishing, ModulatorOutput::default()),
-            Some(t) => (
-                CyclePhase::Digging,
-                self.modulator.step(
+            Some(t) => {
+                if let (Some(fill), Some(area)) = (&self.fill, swept_m2) {
+                    let due = fill.target_ratio * fill.reference.share_at(plan.elapsed_s);
+                    plan.fill_behind = due - area * fill.ratio_per_m2;
+                }
+                let out = self.modulator.step(
                     t,
                     observed.force_norm_n,
                     plan.trajectory_slope_rad,
                     plan.terrain_slope_rad,
-                ),
-            ),
+                );
+                (CyclePhase::Digging, out)
+            }
         };
         // The adaptive scale: estimated over the window, then fixed for the rest of the cut.
         if self.mode == ControlMode::ModulatedAdaptive
@@ -567,9 +675,6 @@ impl Controller {
         // bucket lags its reference — a stalled cut waits for the machine instead of the
         // reference running away from it (which would leave the modulator bending a path
         // the bucket is nowhere near).
-        let measured = self
-            .kinematics
-            .forward(&Vector3::from(state.joint_angle_rad));
         // The strike reflex, ahead of the coupling: past the machine's limits the reference
         // retracts along the surface normal at once, whatever the DMP does.
         let reflex = match self.mode {
@@ -615,7 +720,25 @@ impl Controller {
         }
         plan.reflex_offset_m = reflex.offset_m;
         plan.reflex_retracting = reflex.active;
-        let normal = [plan.reflex_vec.x, plan.reflex_vec.y];
+        // The fill's integral: behind the fill due, the path sinks along the surface
+        // normal (ahead, it rises), at a rate × the error; held while the reflex retracts.
+        if let Some(fill) = &self.fill
+            && phase == CyclePhase::Digging
+            && self.mode != ControlMode::Nominal
+            && !reflex.active
+        {
+            let mut rate = -fill.rate_m_s * plan.fill_behind;
+            // Once a strike has been retracted from, the machine is at its limits there:
+            // the fill no longer deepens the cut (it may still lift it).
+            if plan.reflex_offset_m > 0.0 {
+                rate = rate.max(0.0);
+            }
+            plan.fill_offset_m = (plan.fill_offset_m + rate * self.step_s)
+                .clamp(-fill.max_offset_m, fill.max_offset_m);
+        }
+        let up = Vector2::new(-plan.terrain_slope_rad.sin(), plan.terrain_slope_rad.cos());
+        let offset = plan.reflex_vec + up * plan.fill_offset_m;
+        let normal = [offset.x, offset.y];
         // The lag is to the retracted plan: a retraction is not the bucket falling behind.
         let lag_m = (measured.x_m - plan.states[0].y - normal[0])
             .hypot(measured.z_m - plan.states[1].y - normal[1]);
@@ -998,7 +1121,11 @@ pub(crate) mod tests {
         )
         .unwrap();
         let dmp = DmpConfig::default();
-        let c = Controller::new(&params, config, dmp, pattern, 1.0, mode).unwrap();
+        let medium = Medium {
+            pattern_scale: 1.0,
+            bank_density_kg_per_m3: None,
+        };
+        let c = Controller::new(&params, config, dmp, pattern, medium, mode).unwrap();
         // A horizontal drag 0.3 m below the start posture's tip.
         let start = model.kinematics.forward(&Vector3::new(0.35, -1.4, -0.5));
         let times: Vec<f64> = (0..=6500).map(|k| k as f64 * 1e-3).collect();
@@ -1056,7 +1183,10 @@ pub(crate) mod tests {
             &config,
             dmp,
             from_plan,
-            1.0,
+            Medium {
+                pattern_scale: 1.0,
+                bank_density_kg_per_m3: None,
+            },
             ControlMode::Modulated,
         )
         .unwrap();
@@ -1195,6 +1325,51 @@ pub(crate) mod tests {
             lift > 0.1 && lift < 0.52,
             "modulated − nominal z = {lift} m"
         );
+    }
+
+    #[test]
+    fn a_cut_behind_its_fill_sinks_unless_it_struck_and_one_without_a_medium_does_not() {
+        // The bucket stands still in contact: it sweeps nothing while the plan's fill
+        // comes due, evenly over its 6.5 s (the test plan's drag runs level with its
+        // start). The fill's integral sinks the path at rate × (target × t / 6.5) — about
+        // 3 cm over 0.8 s at 0.5 m/s and 135 % — on top of what the force does, the same
+        // with and without. With 600 kN·m on the arm the reflex fires: then it does not.
+        let sink = |arm_nm: f64| {
+            let mut tips = Vec::new();
+            let mut strikes = 0;
+            for density in [None, Some(2000.0)] {
+                let (mut c, plan) = controller(ControlMode::Modulated);
+                if let Some(rho) = density {
+                    c.set_fill_density(rho).unwrap();
+                }
+                c.set_plan(&plan).unwrap();
+                let mut last = None;
+                for k in 0..800 {
+                    last = Some(c.step(&state_at_rest(k, [0.0, arm_nm, 0.0])));
+                }
+                let out = last.unwrap();
+                assert_eq!(out.phase, CyclePhase::Digging);
+                assert_eq!(
+                    c.swept_fill_ratio().map(|f| f < 1e-9),
+                    density.map(|_| true)
+                );
+                strikes = c.stats().strikes;
+                tips.push(out.command.tip_ref.z_m);
+            }
+            (tips[1] - tips[0], strikes)
+        };
+        let (z, strikes) = sink(3.0e5);
+        assert_eq!(strikes, 0);
+        assert!((-0.05..-0.02).contains(&z), "with − without fill z = {z} m");
+        let (z, strikes) = sink(6.0e5);
+        assert!(strikes > 0);
+        assert!(
+            z.abs() < 1e-3,
+            "after a strike: with − without fill z = {z} m"
+        );
+        let (mut c, _) = controller(ControlMode::Modulated);
+        assert!(c.set_fill_density(f64::NAN).is_err());
+        assert!(c.set_fill_density(50.0).is_err());
     }
 
     #[test]

@@ -20,12 +20,14 @@
 mod config;
 mod controller;
 mod controller_loop;
+pub mod fill;
 pub mod plan;
 pub mod reflex;
 mod transfer;
 
 pub use config::{
-    ControlConfig, ModulationConfig, PatternSource, ReflexConfig, StateChecks, Tracking,
+    ControlConfig, FillConfig, Medium, ModulationConfig, PatternSource, ReflexConfig, StateChecks,
+    Tracking,
 };
 pub use controller::{ControlMode, ControlOutput, ControlStats, Controller};
 pub use controller_loop::{ControllerLoop, LoopOutput, STATUS_EVERY};

@@ -85,6 +85,7 @@ pub fn plan_message(
         pattern: Default::default(),
         from_features: false,
         features_stamp_ns: 0,
+        ground: Default::default(),
     })
 }
 

@@ -292,6 +292,11 @@ pub struct CycleResult {
     /// RMS of the estimated force minus the scaled expert pattern over the digging phase
     /// (the valid estimates whose pattern force is above zero).
     pub force_rmse_n: Option<f64>,
+    /// The controller's own estimate of the fill it swept (× rated load), at the weighing.
+    pub swept_fill_ratio: Option<f64>,
+    /// Mean of the same difference (signed): below zero the cut pushed less than the
+    /// pattern on average.
+    pub force_bias_n: Option<f64>,
     /// RMS of the pattern's own spread (its sd, scaled as the pattern) over the same
     /// samples: what `force_rmse_n` is judged against.
     pub pattern_sd_rms_n: Option<f64>,
@@ -333,9 +338,9 @@ pub fn run_cycle(
     let scenario = &setup.sim.scenario;
     // Open loop: the controller runs alongside, unmodulated, and does not command.
     let control_mode = mode.control_mode().unwrap_or(ControlMode::Nominal);
-    let scale = setup
+    let medium = setup
         .control
-        .pattern_scale(&scenario.soil.preset)
+        .medium(&scenario.soil.preset)
         .map_err(config_error)?;
     // Open loop replays the taught path whatever the controller says: its plan's clock
     // must run at real time, not wait for a bucket it does not command.
@@ -348,7 +353,7 @@ pub fn run_cycle(
         &control,
         setup.dmp,
         setup.pattern.clone(),
-        scale,
+        medium,
         control_mode,
     )
     .map_err(config_error)?;
@@ -385,6 +390,7 @@ pub fn run_cycle(
         _ => ((positioning_s + setup.dmp.tau_s + OVERTIME_S) / STEP_S).round() as usize,
     };
     let mut result_force_sq = (0.0, 0usize);
+    let mut result_force_sum = 0.0;
     let mut pattern_sd_sq = 0.0;
     let mut observer_sq = (0.0, 0usize);
     let (mut peak_external, mut peak_estimate) = (0.0f64, 0.0f64);
@@ -416,6 +422,7 @@ pub fn run_cycle(
         if control.estimate.valid && control.estimate.pattern_force_n > 0.0 {
             let err = control.estimate.force_norm_n - control.estimate.pattern_force_n;
             result_force_sq.0 += err * err;
+            result_force_sum += err;
             result_force_sq.1 += 1;
             pattern_sd_sq += control.estimate.pattern_sd_n.powi(2);
         }
@@ -474,6 +481,8 @@ pub fn run_cycle(
         halted: supervisor.halt_reason().is_some(),
         halt_reason: supervisor.halt_reason().map(reason_name),
         force_rmse_n: rms(result_force_sq),
+        swept_fill_ratio: controller.swept_fill_ratio(),
+        force_bias_n: (result_force_sq.1 > 0).then(|| result_force_sum / result_force_sq.1 as f64),
         pattern_sd_rms_n: rms((pattern_sd_sq, result_force_sq.1)),
         observer_rmse_n: rms(observer_sq).unwrap_or(0.0),
         peak_external_force_n: peak_external,

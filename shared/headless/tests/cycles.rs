@@ -119,13 +119,18 @@ fn buried_pipe_modulation_removes_most_overloads() {
         "the nominal cut lifts the base on the pipe"
     );
     assert!(modulated.report.overload_s < nominal.report.overload_s);
-    assert_eq!(
-        modulated.report.lift_events, 0,
-        "the modulated one does not"
+    // The modulated one at most briefly: 13 ms at a pitch of 6 µrad against nominal's
+    // 1.05 s and 0.031 rad at this commit (it was 0 before the fill was followed: the cut
+    // is deeper when it meets the pipe, and the reflex then takes it off).
+    assert!(
+        modulated.report.lift_s < 0.05 * nominal.report.lift_s,
+        "{} s",
+        modulated.report.lift_s
     );
+    assert!(modulated.report.peak_pitch_rad < 1e-3);
     assert!(!modulated.halted);
-    // Riding over the pipe costs soil: 3.50 of nominal's 3.96 t at this commit (the
-    // strike reflex keeps the cut above the pipe once struck; 3.69 of 3.92 t without it).
+    // Riding over the pipe costs soil: 3.62 of nominal's 3.96 t at this commit (3.50 t
+    // before the fill was followed; 3.69 of 3.92 t without the strike reflex).
     assert!(modulated.report.payload_t >= 0.85 * nominal.report.payload_t);
 }
 

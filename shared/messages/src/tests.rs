@@ -132,3 +132,27 @@ fn schemas_describe_the_json() {
     let schema = serde_json::to_value(schemars::schema_for!(NominalPlan)).unwrap();
     assert!(schema.to_string().contains("maxItems"));
 }
+
+#[test]
+fn a_ground_profile_interpolates_and_holds_its_ends() {
+    let p = GroundProfile {
+        x0_m: 5.0,
+        step_m: 0.5,
+        z_m: FixedVec::from_slice(&[-2.0, -1.0, -1.0]).unwrap(),
+    };
+    assert_eq!(p.z_at(5.25), Some(-1.5));
+    assert_eq!(p.z_at(5.75), Some(-1.0));
+    assert_eq!(p.z_at(0.0), Some(-2.0));
+    assert_eq!(p.z_at(99.0), Some(-1.0));
+    assert_eq!(GroundProfile::default().z_at(5.0), None);
+    let one = GroundProfile {
+        z_m: FixedVec::from_slice(&[-2.0]).unwrap(),
+        ..p
+    };
+    assert_eq!(one.z_at(7.0), Some(-2.0));
+    // A plan from before the profile (its JSON without `ground`) still reads.
+    let mut json = serde_json::to_value(NominalPlan::default()).unwrap();
+    json.as_object_mut().unwrap().remove("ground");
+    let plan: NominalPlan = serde_json::from_value(json).unwrap();
+    assert_eq!(plan.ground, GroundProfile::default());
+}

@@ -246,6 +246,43 @@ pub struct PointCloudHeader {
     pub sensor_pitch_rad: f64,
 }
 
+/// Most cells of a [`GroundProfile`]: 0.25 m cells over 16 m of reach.
+pub const GROUND_PROFILE_MAX_CELLS: usize = 64;
+
+/// The ground's height along the digging strip as the LiDAR saw it (issue 14): cell k is
+/// at `x0_m + k · step_m` (machine frame), its height the profile's there. The features'
+/// line and Gaussian describe a plan's terrain; this is the ground itself, where a slope's
+/// foot or a trench's wall is not a line. Empty: no profile.
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("exc.GroundProfile")]
+pub struct GroundProfile {
+    /// Forward of the boom foot pin, of the first cell.
+    pub x0_m: f64,
+    /// Between cells.
+    pub step_m: f64,
+    /// Up from the boom foot pin, per cell.
+    pub z_m: FixedVec<f64, GROUND_PROFILE_MAX_CELLS>,
+}
+
+impl GroundProfile {
+    /// The ground's height at `x_m`, linearly interpolated and held beyond the ends
+    /// (`None` when the profile is empty).
+    pub fn z_at(&self, x_m: f64) -> Option<f64> {
+        let z = self.z_m.as_slice();
+        let last = z.len().checked_sub(1)?;
+        if last == 0 || self.step_m.is_nan() || self.step_m <= 0.0 {
+            return z.first().copied();
+        }
+        let u = ((x_m - self.x0_m) / self.step_m).clamp(0.0, last as f64);
+        let k = (u.floor() as usize).min(last - 1);
+        let f = u - k as f64;
+        Some(z[k] + f * (z[k + 1] - z[k]))
+    }
+}
+
 /// Terrain in front of the machine, from the Gaussian fit of DESIGN §7 (thesis Fig. 3.5).
 #[repr(C)]
 #[derive(
@@ -279,6 +316,9 @@ pub struct TerrainFeatures {
     pub fit_rms_m: f64,
     /// Points inside the digging strip that entered the fit.
     pub points_used: u32,
+    /// The ground the fit was made from (the whole strip, also where the fit was trimmed).
+    #[serde(default)]
+    pub profile: GroundProfile,
 }
 
 // ---------------------------------------------------------------------------------------
@@ -375,6 +415,9 @@ pub struct NominalPlan {
     /// `from_features`).
     #[serde(default)]
     pub features_stamp_ns: u64,
+    /// The ground the plan was made for, as its features saw it (empty for a taught plan).
+    #[serde(default)]
+    pub ground: GroundProfile,
 }
 
 /// Joint references for the machine's servo, one per 1 ms step (controller output).

@@ -329,15 +329,21 @@ impl Modulator {
         let beyond = error_n.signum() * (error_n.abs() - band).max(0.0);
         let fb = (beyond / self.f_margin_n).clamp(-1.0, 1.0);
         let fb = if fb < 0.0 { fb * self.deepen_gain } else { fb };
-        let angle = trajectory_slope_rad - terrain_slope_rad;
         ModulatorOutput {
             pattern_n,
             pattern_sd_n,
             error_n,
             feedback_ratio: fb,
-            coupling: [-fb * angle.sin(), fb * angle.cos()],
+            coupling: coupling(fb, trajectory_slope_rad, terrain_slope_rad),
         }
     }
+}
+
+/// Eq. 3.2: the coupling C in (x, z) of a feedback ratio `fb` on a path of slope θ_trj
+/// over ground of slope θ_slope: along the working surface's normal, up for fb > 0.
+pub fn coupling(fb: f64, trajectory_slope_rad: f64, terrain_slope_rad: f64) -> [f64; 2] {
+    let angle = trajectory_slope_rad - terrain_slope_rad;
+    [-fb * angle.sin(), fb * angle.cos()]
 }
 
 /// The experts' patterns by terrain (`config/expert/patterns.toml`, written by `exc

@@ -30,10 +30,19 @@ impl FeatureBias {
             return *features;
         }
         let slope_rad = features.slope_rad + self.slope_rad;
+        // The profile as the line: raised by ground_m, tilted about x = 0 by the slope's
+        // change.
+        let tilt = slope_rad.tan() - features.slope_rad.tan();
+        let mut profile = features.profile;
+        let p = &features.profile;
+        for (k, z) in profile.z_m.as_mut_slice().iter_mut().enumerate() {
+            *z += self.ground_m + tilt * (p.x0_m + k as f64 * p.step_m);
+        }
         TerrainFeatures {
             slope_rad,
             line_slope: slope_rad.tan(),
             line_offset_m: features.line_offset_m + self.ground_m,
+            profile,
             ..*features
         }
     }
@@ -87,6 +96,7 @@ impl LearnedPlanner {
             invalid_reason: Name::new(reason),
             from_features: false,
             features_stamp_ns: 0,
+            ground: exc_messages::GroundProfile::default(),
             ..*like
         };
         let features = match &self.latest {
@@ -135,6 +145,7 @@ impl LearnedPlanner {
             pattern,
             from_features: true,
             features_stamp_ns: features.header.stamp_ns,
+            ground: features.profile,
             ..plan
         })
         .unwrap_or_else(|e| invalid(&format!("plan: {e}")))
@@ -159,14 +170,30 @@ mod tests {
 
     #[test]
     fn a_ground_bias_lowers_the_ground_and_keeps_the_trench() {
+        // The profile on the line, 0.5 m cells from 5 m.
+        let line = |x: f64| 0.1f64.tan() * x - 2.0;
+        let cells: Vec<f64> = (0..10).map(|k| line(5.0 + 0.5 * k as f64)).collect();
         let features = TerrainFeatures {
             valid: true,
             slope_rad: 0.1,
             line_slope: 0.1f64.tan(),
             line_offset_m: -2.0,
             max_depth_m: -0.3,
+            profile: exc_messages::GroundProfile {
+                x0_m: 5.0,
+                step_m: 0.5,
+                z_m: FixedVec::from_slice(&cells).unwrap(),
+            },
             ..Default::default()
         };
+        // The profile moves with the line: the planner is told one ground.
+        let on_line = |f: &TerrainFeatures| {
+            (0..10).all(|k| {
+                let x = 5.0 + 0.5 * k as f64;
+                (f.profile.z_at(x).unwrap() - (f.line_slope * x + f.line_offset_m)).abs() < 1e-9
+            })
+        };
+        assert!(on_line(&features));
         let biased = FeatureBias {
             ground_m: -0.4,
             slope_rad: 0.0,
@@ -181,6 +208,7 @@ mod tests {
         }
         .apply(&features);
         assert!((tilted.line_slope.atan() - 0.3).abs() < 1e-12);
+        assert!(on_line(&biased) && on_line(&tilted));
     }
 
     #[test]
@@ -203,6 +231,16 @@ mod tests {
                 max_depth_m: 0.0,
                 gaussian_sigma_m: 1.0,
                 gaussian_center_m: 7.0,
+                profile: exc_messages::GroundProfile {
+                    x0_m: 4.5,
+                    step_m: 0.25,
+                    z_m: FixedVec::from_slice(
+                        &(0..27)
+                            .map(|k| slope_rad.tan() * (4.5 + 0.25 * k as f64) - 2.0)
+                            .collect::<Vec<_>>(),
+                    )
+                    .unwrap(),
+                },
                 ..Default::default()
             }
         };
@@ -211,8 +249,9 @@ mod tests {
             planner.observe(&ground(slope_deg));
             let plan = planner.plan(1, &NominalPlan::default());
             assert!(plan.valid, "{}", plan.invalid_reason.as_str());
-            // The plan names the terrain it was made for.
+            // The plan names the terrain it was made for, and carries its ground.
             assert!(plan.from_features);
+            assert_eq!(plan.ground, ground(slope_deg).profile);
             assert_eq!(plan.features_stamp_ns, 1_000_000 + slope_deg as u64);
             let p = &plan.pattern;
             // Every 50 ms over the normalised 6.5 s cut, as the experts' patterns.

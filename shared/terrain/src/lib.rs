@@ -18,7 +18,9 @@
 //! points or cells, a fit that did not converge, a residual above `max_rms_m`, non-finite
 //! numbers. Never a guess. No I/O: `processes/lidar-features` feeds it clouds.
 
-use exc_messages::{Header, LidarPoint, Name, TerrainFeatures};
+use exc_messages::{
+    FixedVec, GROUND_PROFILE_MAX_CELLS, GroundProfile, Header, LidarPoint, Name, TerrainFeatures,
+};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{Dyn, Owned, U5, Vector5};
 use serde::Deserialize;
@@ -400,21 +402,69 @@ pub const NEAR_TRIM_STEP_M: f64 = 0.5;
 /// The features of one cloud (`scan_seq` its sequence number), valid or saying why not.
 pub fn extract(points: &[LidarPoint], scan_seq: u64, config: &FeatureConfig) -> TerrainFeatures {
     let (profile, used) = profile(points, config);
+    let ground = ground_profile(&profile, config);
     let whole = extract_profile(&profile, used, scan_seq, config);
     if whole.valid {
-        return whole;
+        return TerrainFeatures {
+            profile: ground,
+            ..whole
+        };
     }
     let mut from_m = config.x_min_m;
     loop {
         from_m += NEAR_TRIM_STEP_M;
         let start = profile.partition_point(|p| p.0 < from_m);
         if profile.len() - start < config.min_cells {
-            return whole;
+            return TerrainFeatures {
+                profile: ground,
+                ..whole
+            };
         }
         let trimmed = extract_profile(&profile[start..], used, scan_seq, config);
         if trimmed.valid {
-            return trimmed;
+            return TerrainFeatures {
+                profile: ground,
+                ..trimmed
+            };
         }
+    }
+}
+
+/// Cells of the ground profile a plan carries (m): a tenth of a bucket's 1.5 m mouth would
+/// be finer than the fill needs; a quarter metre keeps a slope's foot and a trench's wall
+/// (estimate).
+pub const GROUND_CELL_M: f64 = 0.25;
+
+/// The profile resampled to [`GROUND_CELL_M`] cells over `x_min_m..=x_max_m` (coarser if
+/// that makes more than the message holds), each the profile linearly interpolated there
+/// and held beyond its ends; empty without a profile.
+pub fn ground_profile(profile: &[(f64, f64)], config: &FeatureConfig) -> GroundProfile {
+    let (Some(first), Some(last)) = (profile.first(), profile.last()) else {
+        return GroundProfile::default();
+    };
+    let span = config.x_max_m - config.x_min_m;
+    let max_steps = (GROUND_PROFILE_MAX_CELLS - 1) as f64;
+    let step_m = GROUND_CELL_M.max(span / max_steps);
+    let cells = ((span / step_m).floor() as usize + 1).min(GROUND_PROFILE_MAX_CELLS);
+    let z_at = |x: f64| {
+        if x <= first.0 {
+            return first.1;
+        }
+        if x >= last.0 {
+            return last.1;
+        }
+        let i = profile.partition_point(|p| p.0 <= x);
+        let (a, b) = (profile[i - 1], profile[i]);
+        a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0)
+    };
+    let z: Vec<f64> = (0..cells)
+        .map(|k| z_at(config.x_min_m + k as f64 * step_m))
+        .collect();
+    GroundProfile {
+        x0_m: config.x_min_m,
+        step_m,
+        // At most GROUND_PROFILE_MAX_CELLS by construction.
+        z_m: FixedVec::from_slice(&z).unwrap_or_default(),
     }
 }
 

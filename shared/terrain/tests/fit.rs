@@ -75,6 +75,22 @@ fn a_slope_whose_foot_is_inside_the_strip_is_fitted_beyond_the_foot() {
     let z8 = f.line_slope * 8.0 + f.line_offset_m;
     let truth = -2.0 + 2.0 * 30f64.to_radians().tan();
     assert!((z8 - truth).abs() < 0.03, "{z8} vs {truth}");
+    // The profile the features carry is the ground itself, the knee included: flat
+    // before the foot, where the fitted line is 0.5 m below it at 5 m.
+    let p = &f.profile;
+    assert!(
+        p.z_m.len() >= 20 && p.step_m <= 0.25,
+        "{} cells of {} m",
+        p.z_m.len(),
+        p.step_m
+    );
+    for x in [5.0, 5.5, 6.5, 7.0, 8.0, 9.0] {
+        let ground = -2.0 + (x - 6.0f64).max(0.0) * 30f64.to_radians().tan();
+        let z = p.z_at(x).unwrap();
+        assert!((z - ground).abs() < 0.05, "at {x} m: {z} vs {ground}");
+    }
+    let line5 = f.line_slope * 5.0 + f.line_offset_m;
+    assert!(p.z_at(5.0).unwrap() - line5 > 0.4);
 }
 
 #[test]

@@ -343,7 +343,7 @@ pub fn cycle_json(
     wall_ms: f64,
 ) -> serde_json::Value {
     let r = &result.report;
-    json!({
+    let mut value = json!({
         "scenario": scenario,
         "mode": mode,
         "seed": seed,
@@ -385,5 +385,9 @@ pub fn cycle_json(
             "max_depth_m": f.max_depth_m,
             "fit_rms_m": f.fit_rms_m,
         })),
-    })
+    });
+    // Past json!'s recursion limit: added on its own.
+    value["force_bias_n"] = json!(result.force_bias_n);
+    value["swept_fill_ratio"] = json!(result.swept_fill_ratio);
+    value
 }

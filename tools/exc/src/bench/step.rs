@@ -52,16 +52,14 @@ pub fn run(seconds: f64) -> anyhow::Result<StepReport> {
     })?;
     let model = exc_model::ExcavatorModel::new(&setup.sim.machine)?;
     let plan = setup.nominal_plan()?;
-    let scale = setup
-        .control
-        .pattern_scale(&setup.sim.scenario.soil.preset)?;
+    let medium = setup.control.medium(&setup.sim.scenario.soil.preset)?;
     let new_controller = || -> anyhow::Result<Controller> {
         let mut c = Controller::new(
             &setup.sim.machine,
             &setup.control,
             setup.dmp,
             setup.pattern.clone(),
-            scale,
+            medium,
             ControlMode::Modulated,
         )?;
         c.set_plan(&plan)?;
