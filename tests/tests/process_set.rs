@@ -623,39 +623,59 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
             .spawn()
             .unwrap()
     };
-    let baseline = run(&[]).wait_with_output().unwrap();
-    assert!(baseline.status.success());
-    let (cycles, halted, without) = run_summary(&baseline.stdout);
-    assert_eq!((cycles, halted), (1, false));
-
-    let port = exc_system_tests::free_port();
-    let viewed = run(&["--foxglove", &format!("127.0.0.1:{port}")]);
-    /// The stalled viewer goes when the test does, passed or not.
-    struct Stalled(std::process::Child);
-    impl Drop for Stalled {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
+    // One pair of runs: Err(stderr) when a run did not dig its cycle.
+    let pair = || -> Result<_, String> {
+        let baseline = run(&[]).wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&baseline.stderr).into_owned();
+        let (cycles, halted, without) = run_summary(&baseline.stdout);
+        if !baseline.status.success() || (cycles, halted) != (1, false) {
+            return Err(stderr);
         }
-    }
-    let _stalled = Stalled(
-        Command::new("python3")
-            .arg(workspace().join("tests/python/foxglove_client.py"))
-            .args([&port.to_string(), "--stall", "120"])
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let viewed = viewed.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&viewed.stderr);
-    assert!(viewed.status.success(), "{stderr}");
-    // The stall reached the server: the SDK's queue for the client filled.
-    assert!(
-        stderr.contains("outbox for client") && stderr.contains("full"),
-        "the viewer never backed up: {stderr}"
-    );
-    let (cycles, halted, with) = run_summary(&viewed.stdout);
-    assert_eq!((cycles, halted), (1, false), "{stderr}");
+
+        let port = exc_system_tests::free_port();
+        let viewed = run(&["--foxglove", &format!("127.0.0.1:{port}")]);
+        /// The stalled viewer goes when the test does, passed or not.
+        struct Stalled(std::process::Child);
+        impl Drop for Stalled {
+            fn drop(&mut self) {
+                let _ = self.0.kill();
+                let _ = self.0.wait();
+            }
+        }
+        let _stalled = Stalled(
+            Command::new("python3")
+                .arg(workspace().join("tests/python/foxglove_client.py"))
+                .args([&port.to_string(), "--stall", "120"])
+                .stdout(Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        let viewed = viewed.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&viewed.stderr).into_owned();
+        let (cycles, halted, with) = run_summary(&viewed.stdout);
+        if !viewed.status.success() || (cycles, halted) != (1, false) {
+            return Err(stderr);
+        }
+        // The stall reached the server: the SDK's queue for the client filled.
+        assert!(
+            stderr.contains("outbox for client") && stderr.contains("full"),
+            "the viewer never backed up: {stderr}"
+        );
+        Ok((without, with))
+    };
+    // A realtime set on this 2-core VM halts on a stale state when the VM holds its
+    // processes back for over 20 ms (seen once in CI: "woke up behind" 5 → 21 states,
+    // then StaleState 22.1 ms, 14 s into the run with the viewer) — the supervisor doing
+    // its job. Such a pair is measured once more; a viewer that itself halted the set
+    // would halt it again.
+    let (without, with) = match pair() {
+        Ok(measured) => measured,
+        Err(stderr) if stderr.contains("halted reason=StaleState") => {
+            println!("a run halted on a stale state; the pair measured again");
+            pair().unwrap_or_else(|stderr| panic!("again: {stderr}"))
+        }
+        Err(stderr) => panic!("{stderr}"),
+    };
     // ≈ 18,000 one-millisecond steps per loop; this machine's noise is tens of misses
     // per run (12–98 measured for the whole set, with or without a viewer): a viewer
     // that held the loop back would cost far more than 1 % of its steps.
