@@ -80,16 +80,22 @@ impl SweptFill {
             return Self::start(contact, slope_rad);
         };
         let off_m = contact.y - z;
+        let shift_m = if off_m.abs() <= PROFILE_TRUST_M {
+            0.0
+        } else {
+            off_m
+        };
+        Self::on_profile(profile, shift_m, contact.x)
+    }
+
+    /// Starts at `x_m` on `profile` raised by `shift_m`.
+    fn on_profile(profile: &GroundProfile, shift_m: f64, x_m: f64) -> Self {
         Self {
             ground: Ground::Profile {
                 profile: Box::new(*profile),
-                shift_m: if off_m.abs() <= PROFILE_TRUST_M {
-                    0.0
-                } else {
-                    off_m
-                },
+                shift_m,
             },
-            reached_m: contact.x,
+            reached_m: x_m,
             area_m2: 0.0,
         }
     }
@@ -151,14 +157,7 @@ impl FillReference {
             };
         };
         let mut swept = match profile.z_at(x0) {
-            Some(_) => SweptFill {
-                ground: Ground::Profile {
-                    profile: Box::new(*profile),
-                    shift_m: 0.0,
-                },
-                reached_m: x0,
-                area_m2: 0.0,
-            },
+            Some(_) => SweptFill::on_profile(profile, 0.0, x0),
             None => SweptFill::start(Vector2::new(x0, z0), slope_rad),
         };
         let mut share: Vec<(f64, f64)> = path
