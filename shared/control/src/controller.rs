@@ -180,10 +180,7 @@ pub struct Controller {
     reflex: StrikeReflex,
     /// Where each plan's pattern comes from.
     patterns: Patterns,
-    /// The fill settings; `fill` is set once the medium's density is known.
-    fill_config: crate::config::FillConfig,
-    bucket_width_m: f64,
-    rated_load_kg: f64,
+    /// The fill followed (none without the medium's density or with the fill off).
     fill: Option<FillFollow>,
 }
 
@@ -224,6 +221,30 @@ pub fn plan_pattern(plan: &NominalPlan) -> Result<Option<ForcePattern>, String> 
     ForcePattern::new(samples, &format!("the plan of cycle {}", plan.cycle))
         .map(Some)
         .map_err(|e| format!("pattern: {e}"))
+}
+
+/// The fill followed (modulated modes, `modulation.fill.rate_m_s` > 0; `None` when off),
+/// the swept soil weighed at `bank_density_kg_per_m3` (the medium's). Its reference is a
+/// plan's, set with the plan.
+fn fill_follow(
+    config: &crate::config::FillConfig,
+    params: &MachineParams,
+    bank_density_kg_per_m3: f64,
+) -> Result<Option<FillFollow>, ControlError> {
+    if !(bank_density_kg_per_m3.is_finite() && (500.0..=5000.0).contains(&bank_density_kg_per_m3)) {
+        return Err(ControlError::Config {
+            origin: "control.toml".into(),
+            reason: format!("bank density {bank_density_kg_per_m3} kg/m³ is outside [500, 5000]"),
+        });
+    }
+    let bucket = &params.bucket;
+    Ok((config.rate_m_s > 0.0).then(|| FillFollow {
+        rate_m_s: config.rate_m_s,
+        max_offset_m: config.max_offset_m,
+        target_ratio: config.target_ratio,
+        ratio_per_m2: bucket.width_m * bank_density_kg_per_m3 / bucket.rated_load_kg,
+        reference: FillReference::from_path(&[], 0.0),
+    }))
 }
 
 /// The fill timing of a plan: its nominal tip path, rolled out at 10 ms.
@@ -306,7 +327,7 @@ impl Controller {
                 ),
             });
         }
-        let mut controller = Self {
+        Ok(Self {
             kinematics: model.kinematics,
             limits: model.kinematics.limits,
             checks: config.state,
@@ -337,15 +358,11 @@ impl Controller {
             ),
             reflex: StrikeReflex::new(config.reflex),
             patterns,
-            fill_config: config.modulation.fill.clone(),
-            bucket_width_m: params.bucket.width_m,
-            rated_load_kg: params.bucket.rated_load_kg,
-            fill: None,
-        };
-        if let Some(density) = medium.bank_density_kg_per_m3 {
-            controller.set_fill_density(density)?;
-        }
-        Ok(controller)
+            fill: match medium.bank_density_kg_per_m3 {
+                Some(density) => fill_follow(&config.modulation.fill, params, density)?,
+                None => None,
+            },
+        })
     }
 
     /// The fill the current cut has swept so far, × rated load (`None` before contact or
@@ -354,33 +371,6 @@ impl Controller {
         let fill = self.fill.as_ref()?;
         let swept = self.plan.as_ref()?.swept.as_ref()?;
         Some(swept.area_m2() * fill.ratio_per_m2)
-    }
-
-    /// Follows the fill as well as the force (modulated modes, `modulation.fill.rate_m_s`
-    /// > 0), weighing the swept soil at `bank_density_kg_per_m3` (the medium's).
-    fn set_fill_density(&mut self, bank_density_kg_per_m3: f64) -> Result<(), ControlError> {
-        if !(bank_density_kg_per_m3.is_finite()
-            && (500.0..=5000.0).contains(&bank_density_kg_per_m3))
-        {
-            return Err(ControlError::Config {
-                origin: "control.toml".into(),
-                reason: format!(
-                    "bank density {bank_density_kg_per_m3} kg/m³ is outside [500, 5000]"
-                ),
-            });
-        }
-        let c = &self.fill_config;
-        self.fill = (c.rate_m_s > 0.0).then(|| FillFollow {
-            rate_m_s: c.rate_m_s,
-            max_offset_m: c.max_offset_m,
-            target_ratio: c.target_ratio,
-            ratio_per_m2: self.bucket_width_m * bank_density_kg_per_m3 / self.rated_load_kg,
-            reference: self.plan.as_ref().map_or_else(
-                || FillReference::from_path(&[], 0.0),
-                |p| plan_fill_reference(&p.dmp, p.terrain_slope_rad, &p.ground),
-            ),
-        });
-        Ok(())
     }
 
     /// The controller the configuration directory `dir` describes (control.toml,
@@ -1095,9 +1085,16 @@ pub(crate) mod tests {
 
     const CONTROL: &str = include_str!("../../../config/control.toml");
 
+    fn shipped() -> ControlConfig {
+        ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap()
+    }
+
+    fn params() -> MachineParams {
+        MachineParams::embedded_default().unwrap()
+    }
+
     pub(crate) fn controller(mode: ControlMode) -> (Controller, NominalPlan) {
-        let config = ControlConfig::from_toml_str(CONTROL, "control.toml").unwrap();
-        controller_with(mode, &config)
+        controller_with(mode, &shipped())
     }
 
     fn controller_with(mode: ControlMode, config: &ControlConfig) -> (Controller, NominalPlan) {
@@ -1340,7 +1337,7 @@ pub(crate) mod tests {
             for density in [None, Some(2000.0)] {
                 let (mut c, plan) = controller(ControlMode::Modulated);
                 if let Some(rho) = density {
-                    c.set_fill_density(rho).unwrap();
+                    c.fill = fill_follow(&shipped().modulation.fill, &params(), rho).unwrap();
                 }
                 c.set_plan(&plan).unwrap();
                 let mut last = None;
@@ -1367,9 +1364,9 @@ pub(crate) mod tests {
             z.abs() < 1e-3,
             "after a strike: with − without fill z = {z} m"
         );
-        let (mut c, _) = controller(ControlMode::Modulated);
-        assert!(c.set_fill_density(f64::NAN).is_err());
-        assert!(c.set_fill_density(50.0).is_err());
+        let fill = &shipped().modulation.fill;
+        assert!(fill_follow(fill, &params(), f64::NAN).is_err());
+        assert!(fill_follow(fill, &params(), 50.0).is_err());
     }
 
     #[test]
