@@ -273,15 +273,19 @@ pub fn run_open_loop(
     config.start = replay.start();
     let dbc = config.dbc.clone();
     let rated_load_kg = config.machine.bucket.rated_load_kg;
-    let mut sim = Simulator::new(config)?;
-    sim.set_lidar(with_lidar);
+    let mut sim = if with_lidar {
+        Simulator::new(config)?
+    } else {
+        Simulator::without_lidar(config)?
+    };
     let mut meter = CycleMeter::new(&sim);
     observe(sim.output());
     let commands = CommandEncoder::new(&dbc)?;
+    let mut batch = CanFrameBatch::default();
     for k in 0..replay.steps() {
         let (angle_ref, _) = replay.target(k);
         let frame = commands.follow(&angle_ref, k)?;
-        let mut batch = CanFrameBatch::default();
+        batch.frames.clear();
         batch
             .frames
             .push(frame)

@@ -366,6 +366,19 @@ impl SensorModel {
     /// default for the caller to stamp. No heap allocation (except in an error).
     pub fn frames(&mut self, step: u64, input: &SensorInput) -> Result<CanFrameBatch, SensorError> {
         let mut batch = CanFrameBatch::default();
+        self.frames_into(step, input, &mut batch)?;
+        Ok(batch)
+    }
+
+    /// [`Self::frames`] into `batch` (emptied first, header left alone): a simulator
+    /// reuses one batch instead of building and copying one every millisecond.
+    pub fn frames_into(
+        &mut self,
+        step: u64,
+        input: &SensorInput,
+        batch: &mut CanFrameBatch,
+    ) -> Result<(), SensorError> {
+        batch.frames.clear();
         let links =
             excavator::link_pitch_from_joint_angles(input.joint_angle_rad, input.gnss.pitch_rad);
         let link_rates = excavator::link_rates_from_joint_rates(
@@ -388,17 +401,17 @@ impl SensorModel {
             let angle =
                 excavator::wrap_angle(angles[k] + self.noise.imu_angle.sample(&mut self.rng));
             let rate = rates[k] + self.noise.imu_rate.sample(&mut self.rng);
-            imu.send(step, [angle, rate], &mut batch)?;
+            imu.send(step, [angle, rate], batch)?;
         }
         for (k, pressure) in self.pressures.iter_mut().enumerate() {
             let head = input.head_pressure_pa[k] + self.noise.pressure.sample(&mut self.rng);
             let rod = input.rod_pressure_pa[k] + self.noise.pressure.sample(&mut self.rng);
-            pressure.send(step, [head, rod], &mut batch)?;
+            pressure.send(step, [head, rod], batch)?;
         }
         if step.is_multiple_of(GNSS_PERIOD_STEPS) {
-            self.send_gnss(step, &input.gnss, &mut batch)?;
+            self.send_gnss(step, &input.gnss, batch)?;
         }
-        Ok(batch)
+        Ok(())
     }
 
     fn send_gnss(

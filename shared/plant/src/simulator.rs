@@ -136,16 +136,24 @@ pub struct Simulator {
     lidar_on: bool,
     soil_density_kg_per_m3: f64,
     faults: crate::scenario::FaultSpec,
+    /// `sim`, the name the outputs carry.
+    source: Name,
     last: SimOutput,
 }
 
-fn source() -> Name {
-    Name::new("sim")
-}
-
 impl Simulator {
-    /// A simulator at rest at `config.start`.
+    /// A simulator at rest at `config.start`, its LiDAR on (its output holds a scan).
     pub fn new(config: SimConfig) -> Result<Self, PlantError> {
+        Self::build(config, true)
+    }
+
+    /// [`Self::new`] with the LiDAR off from the start: no scan is made, not even the
+    /// first (a headless metrics run that does not plan from a scan needs none).
+    pub fn without_lidar(config: SimConfig) -> Result<Self, PlantError> {
+        Self::build(config, false)
+    }
+
+    fn build(config: SimConfig, lidar_on: bool) -> Result<Self, PlantError> {
         let terrain = build_terrain(&config.scenario, config.machine.bucket.width_m)?;
         let contact = ContactParameters {
             stiffness_n_per_m: config.scenario.obstacle.stiffness_n_per_m,
@@ -177,16 +185,17 @@ impl Simulator {
             enabled: false,
             last_command_step: 0,
             command_timeouts: 0,
-            lidar_on: true,
+            lidar_on,
             soil_density_kg_per_m3: config.soil.density_kg_per_m3,
             faults: config.scenario.faults.clone(),
+            source: Name::new("sim"),
             last: SimOutput {
                 frames: CanFrameBatch::default(),
                 truth: SimGroundTruth::default(),
                 cloud: None,
             },
         };
-        sim.last = sim.observe()?;
+        sim.observe()?;
         Ok(sim)
     }
 
@@ -289,7 +298,7 @@ impl Simulator {
         }
         self.plant.step(&self.reference, &self.rate, STEP_S)?;
         self.step += 1;
-        self.last = self.observe()?;
+        self.observe()?;
         Ok(&self.last)
     }
 
@@ -301,16 +310,21 @@ impl Simulator {
         self.rate = Vector3::zeros();
     }
 
-    /// The scenario's injected faults (`faults.*`), on this step's sensor frames.
-    fn inject_faults(&self, frames: &mut CanFrameBatch, time_s: f64) {
-        let f = &self.faults;
+    /// The scenario's injected faults (`faults.*`), on step `step`'s sensor frames.
+    fn inject_faults(
+        f: &crate::scenario::FaultSpec,
+        dbc: &Dbc,
+        step: u64,
+        frames: &mut CanFrameBatch,
+        time_s: f64,
+    ) {
         if f.silence_from_s >= 0.0 && time_s >= f.silence_from_s {
             frames.frames.clear();
             return;
         }
         if f.counter_skip_from_s >= 0.0 && time_s >= f.counter_skip_from_s {
             for frame in frames.frames.as_mut_slice() {
-                let Ok(decoded) = self.dbc.decode(frame) else {
+                let Ok(decoded) = dbc.decode(frame) else {
                     continue;
                 };
                 let message = decoded.message();
@@ -325,15 +339,15 @@ impl Simulator {
                     .filter(|(s, _)| s.name() != counter.name() && s.name() != checksum.name())
                     .map(|(s, v)| (s.name(), v))
                     .collect();
-                let skipped = decoded.counter().wrapping_add(self.step as u8);
-                if let Ok(out) = self.dbc.encode(decoded.handle(), &values, skipped) {
+                let skipped = decoded.counter().wrapping_add(step as u8);
+                if let Ok(out) = dbc.encode(decoded.handle(), &values, skipped) {
                     *frame = out;
                 }
             }
         }
         if f.checksum_from_s >= 0.0 && time_s >= f.checksum_from_s {
             for frame in frames.frames.as_mut_slice() {
-                if let Some((_, message)) = self.dbc.find_id(frame.id, frame.extended)
+                if let Some((_, message)) = dbc.find_id(frame.id, frame.extended)
                     && excavator::PRESSURES.contains(&message.name())
                 {
                     frame.data[message.checksum_byte()] ^= 0xFF;
@@ -342,12 +356,14 @@ impl Simulator {
         }
     }
 
-    fn observe(&mut self) -> Result<SimOutput, PlantError> {
+    /// The current state's output into `self.last` (built in place: it is most of a
+    /// kilobyte, made every millisecond).
+    fn observe(&mut self) -> Result<(), PlantError> {
         let truth = *self.plant.truth();
         let header = Header {
             seq: self.step,
             stamp_ns: self.stamp_ns(),
-            source: source(),
+            source: self.source,
         };
         let arm = &truth.arm;
         let input = SensorInput {
@@ -365,12 +381,15 @@ impl Simulator {
                 ..Default::default()
             },
         };
-        let mut frames = self.sensors.frames(self.step, &input).map_err(|e| {
-            PlantError::Diverged(format!("sensor encoding at step {}: {e}", self.step))
-        })?;
+        let frames = &mut self.last.frames;
+        self.sensors
+            .frames_into(self.step, &input, frames)
+            .map_err(|e| {
+                PlantError::Diverged(format!("sensor encoding at step {}: {e}", self.step))
+            })?;
         frames.header = header;
-        self.inject_faults(&mut frames, truth.time_s);
-        let ground = SimGroundTruth {
+        Self::inject_faults(&self.faults, &self.dbc, self.step, frames, truth.time_s);
+        self.last.truth = SimGroundTruth {
             header,
             step: self.step,
             joint_angle_rad: truth.theta.into(),
@@ -420,11 +439,8 @@ impl Simulator {
         } else {
             None
         };
-        Ok(SimOutput {
-            frames,
-            truth: ground,
-            cloud,
-        })
+        self.last.cloud = cloud;
+        Ok(())
     }
 }
 
@@ -482,6 +498,34 @@ mod tests {
             last_force = arm.cylinder_force_n[0];
         }
         (worst, at_relief, jump)
+    }
+
+    #[test]
+    fn a_simulator_built_without_lidar_steps_as_one_whose_lidar_was_turned_off() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let config = SimConfig::load(&dir, "flat-clay", &[]).unwrap();
+        let mut off = Simulator::new(config.clone()).unwrap();
+        assert!(
+            off.output().cloud.is_some(),
+            "a new simulator starts with a scan"
+        );
+        off.set_lidar(false);
+        let mut without = Simulator::without_lidar(config).unwrap();
+        assert!(
+            without.output().cloud.is_none(),
+            "no scan, not even the first"
+        );
+        let dbc = off.dbc.clone();
+        let start = off.plant().truth().theta;
+        for k in 0..300 {
+            // Into the ground: the soil's forces and the sensors' noise in play.
+            let reference = start + Vector3::new(-0.002, 0.001, 0.0) * k as f64;
+            let a = command_step(&mut off, &dbc, &reference, k);
+            let (frames, truth) = (a.frames, a.truth);
+            let b = command_step(&mut without, &dbc, &reference, k);
+            assert_eq!((b.frames, b.truth), (frames, truth), "step {k}");
+            assert!(b.cloud.is_none());
+        }
     }
 
     #[test]

@@ -848,6 +848,7 @@ pub fn lip_penetration_n(
     }
     Ok(lip_penetration_unchecked(
         preset,
+        &bearing_capacity_factors(preset.internal_friction_rad()),
         depth_m,
         width_m,
         lip_thickness_m,
@@ -857,6 +858,7 @@ pub fn lip_penetration_n(
 
 fn lip_penetration_unchecked(
     preset: &SoilPreset,
+    factors: &BearingCapacityFactors,
     depth_m: f64,
     width_m: f64,
     lip_thickness_m: f64,
@@ -865,7 +867,6 @@ fn lip_penetration_unchecked(
     if depth_m <= 0.0 || lip_thickness_m <= 0.0 || width_m <= 0.0 {
         return 0.0;
     }
-    let factors = bearing_capacity_factors(preset.internal_friction_rad());
     let gamma = preset.unit_weight_n_per_m3();
     let overburden_pa = gamma * depth_m + surcharge_pa;
     let pressure_pa = preset.cohesion_pa * factors.n_c
@@ -1005,6 +1006,21 @@ pub fn digging_resistance(
     preset: &SoilPreset,
     cut: &CutGeometry,
 ) -> Result<SoilForce, SoilForceError> {
+    digging_resistance_with(
+        preset,
+        &bearing_capacity_factors(preset.internal_friction_rad()),
+        cut,
+    )
+}
+
+/// [`digging_resistance`] with `preset`'s bearing-capacity factors given
+/// ([`bearing_capacity_factors`] of its φ, which a plant works out once instead of at
+/// every step in the soil); the same numbers to the bit.
+pub fn digging_resistance_with(
+    preset: &SoilPreset,
+    bearing: &BearingCapacityFactors,
+    cut: &CutGeometry,
+) -> Result<SoilForce, SoilForceError> {
     if !cut.lip_thickness_m.is_finite() {
         return Err(SoilForceError::NonFinite {
             field: "lip_thickness_m",
@@ -1040,6 +1056,7 @@ pub fn digging_resistance(
             // Only reached with every input already checked finite and non-negative.
             let penetration_n = lip_penetration_unchecked(
                 preset,
+                bearing,
                 depth_m,
                 cut.width_m,
                 cut.lip_thickness_m,
@@ -1058,6 +1075,7 @@ pub fn digging_resistance(
     };
     let penetration_n = lip_penetration_unchecked(
         preset,
+        bearing,
         depth_m,
         cut.width_m,
         cut.lip_thickness_m,

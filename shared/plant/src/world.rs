@@ -11,7 +11,8 @@ use crate::PlantError;
 use crate::base::{Base, BaseParams};
 use crate::machine::{ArmStep, HydraulicArm, ServoParams};
 use crate::soil::{
-    CutFrame, CutGeometry, SoilPreset, bearing_capacity_factors, digging_resistance,
+    BearingCapacityFactors, CutFrame, CutGeometry, SoilPreset, bearing_capacity_factors,
+    digging_resistance_with,
 };
 use crate::terrain::{ContactParameters, Terrain};
 
@@ -233,6 +234,8 @@ pub struct Plant {
     theta_ddot_smooth: Vector3<f64>,
     terrain: Terrain,
     soil: SoilPreset,
+    /// The soil's bearing-capacity factors (they depend on its φ alone).
+    bearing: BearingCapacityFactors,
     contact: ContactParameters,
     bucket_width_m: f64,
     spill_limit_kg: f64,
@@ -282,6 +285,7 @@ impl Plant {
             theta_ddot_smooth: Vector3::zeros(),
             terrain,
             soil: soil.clone(),
+            bearing: bearing_capacity_factors(soil.internal_friction_rad()),
             contact,
             bucket_width_m: params.bucket.width_m,
             spill_limit_kg,
@@ -507,13 +511,13 @@ impl Plant {
             };
             // Geometry outside the FEE's validity (D ≤ 0) gives no wedge force; the
             // penetration and obstacle terms still act.
-            if let Ok(force) = digging_resistance(&self.soil, &cut) {
+            if let Ok(force) = digging_resistance_with(&self.soil, &self.bearing, &cut) {
                 // The FEE's factors grow without bound as the rake nears π − δ − φ (the
                 // blade pushed nearly face-on or backwards: no wedge forms). Such a push is
                 // a footing pressed into the soil, so its resistance is capped at the
                 // Terzaghi/Vesić bearing capacity of the blade's face (depth × width). At
                 // normal rakes the FEE force is far below it (0.3 m in clay: 91 kN ≪ 290 kN).
-                let factors = bearing_capacity_factors(self.soil.internal_friction_rad());
+                let factors = self.bearing;
                 let gamma = self.soil.unit_weight_n_per_m3();
                 let q_ult = self.soil.cohesion_pa * factors.n_c
                     + cut.surcharge_pa * factors.n_q
@@ -554,7 +558,7 @@ impl Plant {
             self.back_push_m =
                 (self.back_push_m + into * self.step_s).clamp(0.0, BEARING_MOBILISATION_M);
             if self.back_push_m > 0.0 {
-                let factors = bearing_capacity_factors(self.soil.internal_friction_rad());
+                let factors = self.bearing;
                 let gamma = self.soil.unit_weight_n_per_m3();
                 let q_ult = self.soil.cohesion_pa * factors.n_c
                     + gamma * depth * factors.n_q
