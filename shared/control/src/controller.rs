@@ -12,7 +12,7 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::ControlError;
 use crate::config::{ControlConfig, Medium, StateChecks};
-use crate::fill::{FillReference, SweptFill};
+use crate::fill::{EdgeTrace, FillReference, SweptFill};
 use crate::plan::tip_dmp_of;
 use crate::reflex::{MachineLimits, ReflexInput, ReflexOutput, StrikeReflex};
 use crate::transfer::{JointMove, MAX_SETTLE_S, Stage, TransferConfig};
@@ -182,7 +182,14 @@ pub struct Controller {
     patterns: Patterns,
     /// The fill followed (none without the medium's density or with the fill off).
     fill: Option<FillFollow>,
+    /// Where the edge has been while following plans: the ground the LiDAR could not see
+    /// lies no higher (`crate::fill::EdgeTrace`).
+    edge_trace: EdgeTrace,
 }
+
+/// The strip an [`EdgeTrace`] covers (m forward of the boom foot): the profile's 64
+/// quarter-metre cells (exc_messages::GROUND_PROFILE_MAX_CELLS).
+const EDGE_TRACE_X_M: (f64, f64) = (0.0, 16.0);
 
 /// The approach to a plan's start ends at ground contact only this close above the start
 /// (m): higher up the force is no ground the plan could be meant for (a load swinging,
@@ -362,6 +369,7 @@ impl Controller {
                 Some(density) => fill_follow(&config.modulation.fill, params, density)?,
                 None => None,
             },
+            edge_trace: EdgeTrace::new(EDGE_TRACE_X_M.0, EDGE_TRACE_X_M.1),
         })
     }
 
@@ -429,9 +437,11 @@ impl Controller {
                         .map_err(|e| ControlError::Plan(e.to_string()))?;
                 }
                 self.reflex.reset();
+                // The plan's ground where the scan saw it, bounded by the edge's own passes
+                // where it did not.
+                let ground = self.edge_trace.bound(&plan.ground);
                 if let Some(fill) = self.fill.as_mut() {
-                    fill.reference =
-                        plan_fill_reference(&dmp, plan.terrain_slope_rad, &plan.ground);
+                    fill.reference = plan_fill_reference(&dmp, plan.terrain_slope_rad, &ground);
                 }
                 self.modulator.set_pattern(pattern);
                 self.plan = Some(ActivePlan {
@@ -451,7 +461,7 @@ impl Controller {
                     reflex_vec: Vector2::zeros(),
                     reflex_dir: Vector2::new(0.0, 1.0),
                     reflex_retracting: false,
-                    ground: plan.ground,
+                    ground,
                     swept: None,
                     fill_offset_m: 0.0,
                     fill_behind: 0.0,
@@ -604,6 +614,7 @@ impl Controller {
             .kinematics
             .forward(&Vector3::from(state.joint_angle_rad));
         let tip = Vector2::new(measured.x_m, measured.z_m);
+        self.edge_trace.record(tip);
         if plan.contact_at_s.is_none() && observed.force_norm_n > self.contact_force_n {
             plan.contact_at_s = Some(plan.elapsed_s);
             plan.swept = Some(SweptFill::start_on(

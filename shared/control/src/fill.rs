@@ -16,6 +16,10 @@
 //! * [`FillReference`] — when the fill should come in: the share of its own sweep the
 //!   nominal plan has made by each time of its clock.
 //!
+//! * [`EdgeTrace`] — where the cutting edge has been: the ground the scanner could not see
+//!   (a trench's floor behind its near wall, in the cab's shadow) is no higher than the
+//!   edge's own lowest pass there, since the edge cuts the ground down to its path.
+//!
 //! What it is not: it does not weigh (the payload is known only at the weighing, after the
 //! cut), and knows nothing of spill: past the bucket's capacity it counts on.
 
@@ -26,6 +30,71 @@ use nalgebra::Vector2;
 /// be taken as it is: the features' fit tolerance (config/lidar-features.toml's residual,
 /// config/campaign.toml's smallest plan error), ten times the LiDAR's range noise.
 pub const PROFILE_TRUST_M: f64 = 0.1;
+
+/// Cells of an [`EdgeTrace`] (m): the LiDAR profile's own cells
+/// (config/lidar-features.toml `cell_m`).
+pub const EDGE_TRACE_CELL_M: f64 = 0.05;
+
+/// Where the cutting edge has been over the digging strip (machine frame): the lowest
+/// height it reached in each [`EDGE_TRACE_CELL_M`] cell. The ground is cut down to the
+/// edge's path, so each is a bound the ground there lies under now — except where soil
+/// was put back since (spill heaped in front of a full bucket), which the bound ignores.
+/// Valid while the machine stands where it dug (its frame is the ground's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EdgeTrace {
+    x0_m: f64,
+    lowest_m: Vec<f64>,
+}
+
+impl EdgeTrace {
+    /// A trace over `x0_m..x1_m` (machine frame) with nothing recorded.
+    pub fn new(x0_m: f64, x1_m: f64) -> Self {
+        let cells = ((x1_m - x0_m) / EDGE_TRACE_CELL_M).ceil().max(0.0) as usize;
+        Self {
+            x0_m,
+            lowest_m: vec![f64::INFINITY; cells],
+        }
+    }
+
+    fn cell(&self, x_m: f64) -> Option<usize> {
+        let u = (x_m - self.x0_m) / EDGE_TRACE_CELL_M;
+        (u >= 0.0 && u < self.lowest_m.len() as f64).then_some(u as usize)
+    }
+
+    /// The edge is at `tip` (x, z in m); a non-finite or off-strip tip is not recorded.
+    pub fn record(&mut self, tip: Vector2<f64>) {
+        if let (Some(k), true) = (self.cell(tip.x), tip.y.is_finite()) {
+            self.lowest_m[k] = self.lowest_m[k].min(tip.y);
+        }
+    }
+
+    /// The lowest the edge has been within a cell of `x_m` (`None` where it has not been).
+    pub fn lowest_near(&self, x_m: f64) -> Option<f64> {
+        let reach = [x_m - EDGE_TRACE_CELL_M, x_m, x_m + EDGE_TRACE_CELL_M];
+        let lowest = reach
+            .iter()
+            .filter_map(|&x| self.cell(x))
+            .map(|k| self.lowest_m[k])
+            .fold(f64::INFINITY, f64::min);
+        lowest.is_finite().then_some(lowest)
+    }
+
+    /// `profile` with each cell the scan did not see lowered to the edge's lowest pass
+    /// there, where that is below it (the seen cells are the scan's as they are).
+    pub fn bound(&self, profile: &GroundProfile) -> GroundProfile {
+        let mut bounded = *profile;
+        for (k, z) in bounded.z_m.as_mut_slice().iter_mut().enumerate() {
+            if profile.observed(k) {
+                continue;
+            }
+            let x = profile.x0_m + k as f64 * profile.step_m;
+            if let Some(lowest) = self.lowest_near(x) {
+                *z = z.min(lowest);
+            }
+        }
+        bounded
+    }
+}
 
 /// The ground the fill is measured from.
 #[derive(Debug, Clone, PartialEq)]
@@ -247,6 +316,7 @@ mod tests {
             x0_m: 4.5,
             step_m: 0.25,
             z_m: FixedVec::from_slice(&cells).unwrap(),
+            observed: FixedVec::default(),
         };
         // A level drag at −2.4 m from 8 m to 5 m: under the face the depth grows to
         // 0.4 + 2 tan 30° m at 8 m; area 0.4 × 3 + ½ · 2 · 2 tan 30°.
@@ -274,6 +344,93 @@ mod tests {
         // Without a profile it is the line.
         let empty = SweptFill::start_on(contact, 0.5, &GroundProfile::default());
         assert_eq!(empty, SweptFill::start(contact, 0.5));
+    }
+
+    #[test]
+    fn unseen_ground_is_bounded_by_the_edge_s_earlier_passes_and_seen_ground_is_not() {
+        use exc_messages::FixedVec;
+        // A trench the last cut left: its floor at −3 m from 5.5 m to 7.5 m. The scan saw
+        // the surface, the floor from 6.5 m and the far wall; the near wall's shadow
+        // (5.25–6.25 m) is the straight line across it.
+        let truth = |x: f64| {
+            if x <= 5.25 || x >= 8.5 {
+                -2.0
+            } else if x < 5.5 {
+                -2.0 - (x - 5.25) * 4.0
+            } else if x <= 7.5 {
+                -3.0
+            } else {
+                -3.0 + (x - 7.5)
+            }
+        };
+        let xs: Vec<f64> = (0..27).map(|k| 4.5 + 0.25 * k as f64).collect();
+        let hole = |x: f64| (5.3..6.3).contains(&x);
+        let scanned: Vec<f64> = xs
+            .iter()
+            .map(|&x| if hole(x) { -2.0 - (x - 5.25) } else { truth(x) })
+            .collect();
+        let seen: Vec<bool> = xs.iter().map(|&x| !hole(x)).collect();
+        let profile = GroundProfile {
+            x0_m: 4.5,
+            step_m: 0.25,
+            z_m: FixedVec::from_slice(&scanned).unwrap(),
+            observed: FixedVec::from_slice(&seen).unwrap(),
+        };
+        // The last cut's edge: along the floor from 8.5 m to 5.5 m, then out up the wall.
+        let mut trace = EdgeTrace::new(0.0, 16.0);
+        for i in 0..=300 {
+            let x = 8.5 - 0.01 * i as f64;
+            trace.record(Vector2::new(x, truth(x)));
+        }
+        for i in 0..=100 {
+            trace.record(Vector2::new(
+                5.5 - 0.0025 * i as f64,
+                -3.0 + 0.01 * i as f64,
+            ));
+        }
+        let bounded = trace.bound(&profile);
+        for (k, &x) in xs.iter().enumerate() {
+            let z = bounded.z_m.as_slice()[k];
+            if hole(x) {
+                assert!(
+                    (z - truth(x)).abs() < 0.05,
+                    "unseen {x} m: {z} vs {}",
+                    truth(x)
+                );
+            } else {
+                assert_eq!(z, scanned[k], "seen {x} m kept as scanned");
+            }
+        }
+        // This cut, 0.2 m below the floor from 8 m to 5.6 m: the scanned profile counts the
+        // shadow's wedge too; the bounded one the true 0.2 m × 2.4 m and the far wall's
+        // ½ · 0.5² m² above the floor.
+        let drag = |ground: &GroundProfile| {
+            let mut fill = SweptFill::start_on(Vector2::new(8.0, truth(8.0)), 0.0, ground);
+            for i in 0..=240 {
+                fill.step(Vector2::new(8.0 - 0.01 * i as f64, -3.2));
+            }
+            fill.area_m2()
+        };
+        let true_m2 = 0.2 * 2.4 + 0.5 * 0.5 * 0.5;
+        assert!(
+            drag(&profile) > true_m2 + 0.2,
+            "scanned: {}",
+            drag(&profile)
+        );
+        assert!(
+            (drag(&bounded) - true_m2).abs() < 0.03,
+            "{}",
+            drag(&bounded)
+        );
+        // Where the edge has not been, or only above the ground, nothing changes.
+        let mut above = EdgeTrace::new(0.0, 16.0);
+        assert_eq!(above.bound(&profile), profile);
+        for i in 0..=600 {
+            above.record(Vector2::new(4.5 + 0.01 * i as f64, 0.5));
+        }
+        above.record(Vector2::new(f64::NAN, -9.0));
+        above.record(Vector2::new(-3.0, -9.0));
+        assert_eq!(above.bound(&profile), profile);
     }
 
     #[test]

@@ -139,8 +139,19 @@ fn a_ground_profile_interpolates_and_holds_its_ends() {
         x0_m: 5.0,
         step_m: 0.5,
         z_m: FixedVec::from_slice(&[-2.0, -1.0, -1.0]).unwrap(),
+        observed: FixedVec::default(),
     };
     assert_eq!(p.z_at(5.25), Some(-1.5));
+    assert!(
+        (0..3).all(|k| p.observed(k)),
+        "without flags every cell was seen"
+    );
+    let holed = GroundProfile {
+        observed: FixedVec::from_slice(&[true, false, true]).unwrap(),
+        ..p
+    };
+    assert!(holed.observed(0) && !holed.observed(1) && holed.observed(2));
+    assert!(!holed.observed(3), "no cell beyond the flags");
     assert_eq!(p.z_at(5.75), Some(-1.0));
     assert_eq!(p.z_at(0.0), Some(-2.0));
     assert_eq!(p.z_at(99.0), Some(-1.0));
@@ -155,4 +166,9 @@ fn a_ground_profile_interpolates_and_holds_its_ends() {
     json.as_object_mut().unwrap().remove("ground");
     let plan: NominalPlan = serde_json::from_value(json).unwrap();
     assert_eq!(plan.ground, GroundProfile::default());
+    // ... and one from before the observed flags.
+    let mut json = serde_json::to_value(p).unwrap();
+    json.as_object_mut().unwrap().remove("observed");
+    let old: GroundProfile = serde_json::from_value(json).unwrap();
+    assert_eq!(old, p);
 }

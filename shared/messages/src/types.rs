@@ -253,6 +253,10 @@ pub const GROUND_PROFILE_MAX_CELLS: usize = 64;
 /// at `x0_m + k · step_m` (machine frame), its height the profile's there. The features'
 /// line and Gaussian describe a plan's terrain; this is the ground itself, where a slope's
 /// foot or a trench's wall is not a line. Empty: no profile.
+///
+/// A cell the scanner could not see (no returns near it: the floor behind a trench's near
+/// wall, in the cab's shadow) holds the height interpolated across the hole, which cuts
+/// the corner above the real ground; `observed` says which cells were seen.
 #[repr(C)]
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
@@ -265,6 +269,10 @@ pub struct GroundProfile {
     pub step_m: f64,
     /// Up from the boom foot pin, per cell.
     pub z_m: FixedVec<f64, GROUND_PROFILE_MAX_CELLS>,
+    /// Per cell: true when the scan had returns within half a cell of it. Empty (a
+    /// profile from before this field, or one built by hand): every cell observed.
+    #[serde(default)]
+    pub observed: FixedVec<bool, GROUND_PROFILE_MAX_CELLS>,
 }
 
 impl GroundProfile {
@@ -280,6 +288,12 @@ impl GroundProfile {
         let k = (u.floor() as usize).min(last - 1);
         let f = u - k as f64;
         Some(z[k] + f * (z[k + 1] - z[k]))
+    }
+
+    /// Whether cell `k` was seen by the scan (true for a profile without `observed`).
+    pub fn observed(&self, k: usize) -> bool {
+        let observed = self.observed.as_slice();
+        observed.is_empty() || observed.get(k).copied().unwrap_or(false)
     }
 }
 

@@ -183,6 +183,7 @@ mod tests {
                 x0_m: 5.0,
                 step_m: 0.5,
                 z_m: FixedVec::from_slice(&cells).unwrap(),
+                observed: FixedVec::default(),
             },
             ..Default::default()
         };
@@ -240,6 +241,7 @@ mod tests {
                             .collect::<Vec<_>>(),
                     )
                     .unwrap(),
+                    observed: FixedVec::default(),
                 },
                 ..Default::default()
             }

@@ -437,7 +437,8 @@ pub const GROUND_CELL_M: f64 = 0.25;
 
 /// The profile resampled to [`GROUND_CELL_M`] cells over `x_min_m..=x_max_m` (coarser if
 /// that makes more than the message holds), each the profile linearly interpolated there
-/// and held beyond its ends; empty without a profile.
+/// and held beyond its ends, and marked observed where the profile has a point within
+/// half a cell; empty without a profile.
 pub fn ground_profile(profile: &[(f64, f64)], config: &FeatureConfig) -> GroundProfile {
     let (Some(first), Some(last)) = (profile.first(), profile.last()) else {
         return GroundProfile::default();
@@ -460,11 +461,21 @@ pub fn ground_profile(profile: &[(f64, f64)], config: &FeatureConfig) -> GroundP
     let z: Vec<f64> = (0..cells)
         .map(|k| z_at(config.x_min_m + k as f64 * step_m))
         .collect();
+    // Seen: a median within half a cell (the profile's points are x-sorted).
+    let observed: Vec<bool> = (0..cells)
+        .map(|k| {
+            let x = config.x_min_m + k as f64 * step_m;
+            let i = profile.partition_point(|p| p.0 < x);
+            let near = |p: &(f64, f64)| (p.0 - x).abs() <= 0.5 * step_m;
+            profile.get(i).is_some_and(near) || (i > 0 && near(&profile[i - 1]))
+        })
+        .collect();
     GroundProfile {
         x0_m: config.x_min_m,
         step_m,
         // At most GROUND_PROFILE_MAX_CELLS by construction.
         z_m: FixedVec::from_slice(&z).unwrap_or_default(),
+        observed: FixedVec::from_slice(&observed).unwrap_or_default(),
     }
 }
 

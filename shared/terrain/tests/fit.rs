@@ -117,6 +117,59 @@ fn a_trench_is_found_with_its_depth_within_two_centimetres() {
 }
 
 #[test]
+fn a_dug_trench_s_floor_behind_its_near_wall_is_marked_unseen() {
+    // The third cut of `exc run`: flat to 5.3 m, a steep near wall down to a floor 1 m
+    // deep from 5.9 m to 7.5 m, the far wall back up to the surface at 8.5 m.
+    let ground = |x: f64| {
+        if x < 5.3 {
+            -2.0
+        } else if x < 5.9 {
+            -2.0 - (x - 5.3) / 0.6
+        } else if x < 7.5 {
+            -3.0
+        } else if x < 8.5 {
+            -3.0 + (x - 7.5)
+        } else {
+            -2.0
+        }
+    };
+    let points: Vec<Point2<f64>> = (0..=1100)
+        .map(|k| {
+            let x = 2.0 + 0.01 * k as f64;
+            Point2::new(x, ground(x))
+        })
+        .collect();
+    let terrain = Terrain::from_points(&grid(), &points).unwrap();
+    let p = extract(&scanned(&terrain, 4), 4, &config()).profile;
+    let cells = p.z_m.as_slice();
+    assert_eq!(p.observed.len(), cells.len());
+    let x_of = |k: usize| p.x0_m + k as f64 * p.step_m;
+    let unseen: Vec<f64> = (0..cells.len())
+        .filter(|&k| !p.observed(k))
+        .map(x_of)
+        .collect();
+    // The cab looks down the far wall and onto most of the floor, not into the near
+    // wall's shadow.
+    assert!(
+        !unseen.is_empty() && unseen.iter().all(|x| (5.3..7.0).contains(x)),
+        "unseen at {unseen:?}"
+    );
+    for (k, &z) in cells.iter().enumerate() {
+        let (x, truth) = (x_of(k), ground(x_of(k)));
+        if p.observed(k) {
+            assert!((z - truth).abs() < 0.1, "seen at {x} m: {z} vs {truth}");
+        } else {
+            // Interpolated across the hole: the corner cut, above the ground.
+            assert!(z > truth - 0.02, "unseen at {x} m: {z} vs {truth}");
+        }
+    }
+    assert!(
+        unseen.iter().any(|&x| p.z_at(x).unwrap() - ground(x) > 0.2),
+        "the hole's interpolation is well above the floor somewhere"
+    );
+}
+
+#[test]
 fn clouds_that_cannot_be_trusted_are_invalid_with_the_reason() {
     let terrain = Terrain::flat(&grid(), -2.0).unwrap();
     let good = scanned(&terrain, 1);
