@@ -449,8 +449,12 @@ fn a_predictive_wait_loses_nothing_serves_other_inputs_and_stops_polling_a_silen
     // 250 ms of silence: at most a few windows (4 periods) were polled for after it.
     let at_silence = polled_at_silence.unwrap();
     assert_eq!(stats, at_silence, "no polling for a silent stream");
+    // A window per sample at most, each 250 µs; a window's wall time includes any
+    // preemption of the poller (two cores shared with a build: 366 µs on average once),
+    // so the bound is two windows each. Polling through the periods would be ≥ 1 ms each.
+    let windows = stats.caught + stats.missed;
     assert!(
-        stats.polled_ns < 200 * 250_000,
+        windows <= sent_states && stats.polled_ns < windows * 2 * 250_000,
         "polled at most a window per sample: {stats:?}"
     );
 }
