@@ -1336,6 +1336,46 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn where_the_edge_went_bounds_the_next_plan_s_unseen_ground() {
+        use exc_messages::{FixedVec, GroundProfile};
+        let (mut c, mut plan) = controller(ControlMode::Nominal);
+        let model = ExcavatorModel::new(&params()).unwrap();
+        let tip = model.kinematics.forward(&Vector3::new(0.35, -1.4, -0.5));
+        // Ground 0.5 m above the resting tip, in 0.25 m cells centred on it; the scan saw
+        // every cell but the tip's.
+        let cells = 9;
+        plan.ground = GroundProfile {
+            x0_m: tip.x_m - 1.0,
+            step_m: 0.25,
+            z_m: FixedVec::from_slice(&vec![tip.z_m + 0.5; cells]).unwrap(),
+            observed: FixedVec::from_slice(&(0..cells).map(|k| k != 4).collect::<Vec<_>>())
+                .unwrap(),
+        };
+        c.set_plan(&plan).unwrap();
+        let ground = |c: &Controller| c.plan.as_ref().unwrap().ground;
+        assert_eq!(ground(&c), plan.ground, "no pass yet: the scan's profile");
+        // Following the plan, the edge rests there.
+        for seq in 0..50 {
+            c.step(&state_at_rest(seq, [0.0; 3]));
+        }
+        c.set_plan(&plan).unwrap();
+        let bounded = ground(&c);
+        for (k, (&z, &scanned)) in bounded
+            .z_m
+            .as_slice()
+            .iter()
+            .zip(plan.ground.z_m.as_slice())
+            .enumerate()
+        {
+            if k == 4 {
+                assert!((z - tip.z_m).abs() < 1e-6, "unseen: down to the edge, {z}");
+            } else {
+                assert_eq!(z, scanned, "seen cell {k} as scanned");
+            }
+        }
+    }
+
+    #[test]
     fn a_cut_behind_its_fill_sinks_unless_it_struck_and_one_without_a_medium_does_not() {
         // The bucket stands still in contact: it sweeps nothing while the plan's fill
         // comes due, evenly over its 6.5 s (the test plan's drag runs level with its
