@@ -56,7 +56,7 @@ use serde::Deserialize;
 use exc_messages::{CanFrame, EnableLease, JointCommand};
 
 use crate::CanError;
-use crate::dbc::{Dbc, Decoded, MessageHandle, SignalHandle};
+use crate::dbc::{Dbc, Decoded, FrameEncoder, MessageHandle, SignalHandle};
 use crate::error::DbcError;
 use crate::excavator::{self, ENABLE_FOLLOW, ENABLE_STOP, signal};
 
@@ -502,6 +502,14 @@ impl ActuatorCodec {
         self.handle
     }
 
+    /// An encoder of the frames [`Self::encode`] makes (the same bytes), with the signals
+    /// resolved once for a sender of one every millisecond: values `[boom, arm, bucket,
+    /// enable]`.
+    pub fn frame_encoder(&self, dbc: &Dbc) -> Result<FrameEncoder<4>, CanError> {
+        let [boom, arm, bucket] = self.refs;
+        FrameEncoder::new(dbc, self.handle, [boom, arm, bucket, self.enable])
+    }
+
     /// The frame of joint angle references `refs_rad` and `Enable` = `enable`, with
     /// rolling counter `counter` (taken modulo the counter's range).
     pub fn encode(
@@ -609,6 +617,30 @@ mod tests {
             .encode(excavator::ACTUATOR_COMMAND, &by_name, 5)
             .expect("encodes");
         assert_eq!(frame, named);
+        // The resolved encoder writes the same bytes, also for stops and every counter,
+        // and refuses what `encode` refuses.
+        let encoder = codec.frame_encoder(&dbc).expect("encoder");
+        for counter in 0..20u8 {
+            for enable in [ENABLE_FOLLOW, ENABLE_STOP] {
+                let [a, b, c] = REFS.map(|r| r + 0.01 * f64::from(counter));
+                assert_eq!(
+                    encoder.encode([a, b, c, enable], counter).expect("encodes"),
+                    codec
+                        .encode(&dbc, [a, b, c], enable, counter)
+                        .expect("encodes")
+                );
+            }
+        }
+        assert!(
+            encoder
+                .encode([f64::NAN, 0.0, 0.0, ENABLE_FOLLOW], 0)
+                .is_err()
+        );
+        assert!(
+            codec
+                .encode(&dbc, [f64::NAN, 0.0, 0.0], ENABLE_FOLLOW, 0)
+                .is_err()
+        );
         let (refs, enable) = codec
             .decode(&dbc.decode(&frame).expect("decodes"))
             .expect("a command");

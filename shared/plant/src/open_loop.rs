@@ -4,7 +4,7 @@
 //! (DESIGN §9) measured on the plant's truth.
 
 use exc_can::excavator;
-use exc_can::{ActuatorCodec, Dbc};
+use exc_can::{ActuatorCodec, Dbc, FrameEncoder};
 use exc_messages::{CanFrame, CanFrameBatch};
 use exc_model::MachineParams;
 use nalgebra::{Point2, Vector3};
@@ -299,18 +299,18 @@ pub fn run_open_loop(
 
 /// Builds actuator command frames from joint angle references, the DBC's signals
 /// resolved once (a headless cycle sends one every millisecond).
-#[derive(Debug, Clone, Copy)]
-pub struct CommandEncoder<'a> {
-    dbc: &'a Dbc,
-    codec: ActuatorCodec,
+#[derive(Debug, Clone)]
+pub struct CommandEncoder {
+    encoder: FrameEncoder<4>,
 }
 
-impl<'a> CommandEncoder<'a> {
+impl CommandEncoder {
     /// The encoder of `dbc`'s `ActuatorCommand`.
-    pub fn new(dbc: &'a Dbc) -> Result<Self, PlantError> {
-        let codec = ActuatorCodec::new(dbc)
+    pub fn new(dbc: &Dbc) -> Result<Self, PlantError> {
+        let encoder = ActuatorCodec::new(dbc)
+            .and_then(|codec| codec.frame_encoder(dbc))
             .map_err(|e| PlantError::Config(format!("actuator command: {e}")))?;
-        Ok(Self { dbc, codec })
+        Ok(Self { encoder })
     }
 
     /// The frame that follows `angle_ref` (rad), rolling counter `counter` mod 16.
@@ -325,8 +325,11 @@ impl<'a> CommandEncoder<'a> {
         enable: f64,
         counter: usize,
     ) -> Result<CanFrame, PlantError> {
-        self.codec
-            .encode(self.dbc, (*angle_ref).into(), enable, (counter % 16) as u8)
+        self.encoder
+            .encode(
+                [angle_ref[0], angle_ref[1], angle_ref[2], enable],
+                (counter % 16) as u8,
+            )
             .map_err(|e| PlantError::Config(format!("actuator command: {e}")))
     }
 }
