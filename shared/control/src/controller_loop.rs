@@ -181,6 +181,7 @@ impl ControllerLoop {
             phase: now.1,
             plan_elapsed_s: c.plan_elapsed_s().unwrap_or(0.0),
             holds: c.stats().holds,
+            swept_fill_ratio: c.swept_fill_ratio().unwrap_or(0.0),
             ..Default::default()
         };
         status.header.stamp_ns = stamp_ns;

@@ -647,6 +647,10 @@ pub struct ControllerStatus {
     pub plan_elapsed_s: f64,
     /// Steps held since the controller started.
     pub holds: u64,
+    /// The soil the cut has swept so far as the controller weighs it (its fill
+    /// estimate, × rated load; issue 14), 0 before contact or without the fill followed.
+    #[serde(default)]
+    pub swept_fill_ratio: f64,
 }
 
 /// What an operator or tool asks of the supervisor.

@@ -42,6 +42,13 @@ fn exc_run_digs_one_cycle_in_lockstep_and_reports_it_as_json() {
     ] {
         assert!(cycle.get(key).is_some(), "missing {key}: {cycle}");
     }
+    // The controller's own weighing of its cut, near the weighed fill.
+    let swept = cycle["swept_fill_ratio"].as_f64().unwrap();
+    let weighed = cycle["fill_ratio"].as_f64().unwrap();
+    assert!(
+        (swept - weighed).abs() < 0.2 * weighed,
+        "{swept} vs {weighed}"
+    );
     assert_eq!(cycle["cycle"], 1);
     assert_eq!(cycle["halted"], false);
     // The same cycle as `exc sim --scenario flat-clay --mode modulated` digs ≈ 3.9 t.

@@ -412,6 +412,7 @@ impl Report<'_> {
                     "halt_reason": reason,
                     "force_rmse_n": c.force_rmse_n,
                     "observer_rmse_n": c.observer_rmse_n,
+                    "swept_fill_ratio": c.swept_fill_ratio,
                     "max_depth_m": c.max_depth_m,
                     "mass_balance_error": null,
                     "finished": c.finished,

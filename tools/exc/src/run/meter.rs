@@ -48,6 +48,9 @@ pub struct CycleNumbers {
     pub force_rmse_n: Option<f64>,
     /// RMS of the estimate minus the true external force (N).
     pub observer_rmse_n: Option<f64>,
+    /// The controller's own weighing of what its cut swept (× rated load), as its last
+    /// status of the cut said (`None` when none said it: the fill not followed).
+    pub swept_fill_ratio: Option<f64>,
     /// The cycle reached `Done`.
     pub finished: bool,
 }
@@ -74,6 +77,7 @@ struct Current {
     estimated: BTreeMap<u64, (f64, f64)>,
     observer_sq: (f64, usize),
     pattern_sq: (f64, usize),
+    swept_fill_ratio: Option<f64>,
 }
 
 impl Current {
@@ -95,6 +99,7 @@ impl Current {
             estimated: BTreeMap::new(),
             observer_sq: (0.0, 0),
             pattern_sq: (0.0, 0),
+            swept_fill_ratio: None,
         }
     }
 
@@ -128,6 +133,7 @@ impl Current {
             overload_s: o.any.seconds,
             force_rmse_n: rms(self.pattern_sq),
             observer_rmse_n: rms(self.observer_sq),
+            swept_fill_ratio: self.swept_fill_ratio,
             finished,
         }
     }
@@ -184,6 +190,16 @@ impl RunMeter {
         };
         if status.cycle != ours {
             return;
+        }
+        // The cut's swept fill only grows until the cut is over.
+        if status.swept_fill_ratio > 0.0
+            && matches!(
+                status.phase,
+                CyclePhase::Digging | CyclePhase::Finishing | CyclePhase::Dumping
+            )
+        {
+            let seen = self.current.swept_fill_ratio.get_or_insert(0.0);
+            *seen = seen.max(status.swept_fill_ratio);
         }
         match status.phase {
             CyclePhase::Done if self.done_stamp_ns.is_none() => {
@@ -335,6 +351,20 @@ mod tests {
         // Cycle 1: dig 0.4 m deep with 100 kN, rise, weigh at 0.5 m above, pour.
         for k in 1..=1000 {
             m.on_truth(&truth(k, 6.0, ground - 0.4, 100e3, k as f64));
+            // The controller's own weighing of its cut, as its statuses say it; another
+            // cycle's is not this one's.
+            let (cycle, phase, swept) = match k {
+                300 => (0, CyclePhase::Digging, 0.8),
+                600 => (0, CyclePhase::Finishing, 1.1),
+                700 => (5, CyclePhase::Digging, 9.9),
+                900 => (0, CyclePhase::Dumping, 1.1),
+                _ => continue,
+            };
+            m.on_status(&ControllerStatus {
+                phase,
+                swept_fill_ratio: swept,
+                ..done(cycle, k)
+            });
         }
         for k in 1001..=2000 {
             let z = ground - 0.4 + (k - 1000) as f64 * 1e-3;
@@ -365,8 +395,10 @@ mod tests {
         assert!((one.max_depth_m - 0.4).abs() < 1e-9);
         assert_eq!(one.peak_force_n, 100e3);
         assert!(one.finished);
+        assert_eq!(one.swept_fill_ratio, Some(1.1));
         let two = m.current();
         assert_eq!((two.cycle, two.finished), (2, false));
+        assert_eq!(two.swept_fill_ratio, None, "no cut yet");
         assert_eq!(two.peak_force_n, 1e3);
         assert_eq!(two.payload_kg, 2000.0);
         // Weighed at step 4400, 0.4 s after its plan began (the return is not digging).
