@@ -133,6 +133,11 @@ pub struct FillConfig {
     pub max_offset_m: f64,
     /// The fill aimed at, × rated load, (0, 3].
     pub target_ratio: f64,
+    /// The error is the one projected to the cut's end: the error due so far over the
+    /// share of its sweep the plan has made by now, that share taken as at least this,
+    /// (0, 1]. 1: the error due so far; below it the integral acts on an early shortfall
+    /// by up to 1 / this harder.
+    pub lead_share_floor: f64,
     /// Bank density per soil preset (kg/m³): the swept volume's mass.
     pub bank_density_kg_per_m3: BTreeMap<String, f64>,
 }
@@ -324,6 +329,15 @@ impl ControlConfig {
                 f.target_ratio
             ));
         }
+        if !(f.lead_share_floor.is_finite()
+            && f.lead_share_floor > 0.0
+            && f.lead_share_floor <= 1.0)
+        {
+            return Err(format!(
+                "`modulation.fill.lead_share_floor` = {} must be in (0, 1]",
+                f.lead_share_floor
+            ));
+        }
         for (preset, rho) in &f.bank_density_kg_per_m3 {
             if !(rho.is_finite() && (500.0..=5000.0).contains(rho)) {
                 return Err(format!(
@@ -443,6 +457,11 @@ mod tests {
             ("rate_m_s = ", "rate_m_s = -1 #", "fill.rate_m_s"),
             ("max_offset_m = ", "max_offset_m = 3 #", "fill.max_offset_m"),
             ("target_ratio = ", "target_ratio = 0 #", "fill.target_ratio"),
+            (
+                "lead_share_floor = ",
+                "lead_share_floor = 0 #",
+                "fill.lead_share_floor",
+            ),
             (
                 "sand = 1700.0",
                 "sand = 17.0",

@@ -135,6 +135,7 @@ struct FillFollow {
     rate_m_s: f64,
     max_offset_m: f64,
     target_ratio: f64,
+    lead_share_floor: f64,
     /// Width × bank density / rated load: the fill ratio per m² of swept area.
     ratio_per_m2: f64,
     reference: FillReference,
@@ -249,6 +250,7 @@ fn fill_follow(
         rate_m_s: config.rate_m_s,
         max_offset_m: config.max_offset_m,
         target_ratio: config.target_ratio,
+        lead_share_floor: config.lead_share_floor,
         ratio_per_m2: bucket.width_m * bank_density_kg_per_m3 / bucket.rated_load_kg,
         reference: FillReference::from_path(&[], 0.0),
     }))
@@ -634,8 +636,10 @@ impl Controller {
             Some(t) if t > duration => (CyclePhase::Finishing, ModulatorOutput::default()),
             Some(t) => {
                 if let (Some(fill), Some(area)) = (&self.fill, swept_m2) {
-                    let due = fill.target_ratio * fill.reference.share_at(plan.elapsed_s);
-                    plan.fill_behind = due - area * fill.ratio_per_m2;
+                    let share = fill.reference.share_at(plan.elapsed_s);
+                    let due = fill.target_ratio * share;
+                    plan.fill_behind =
+                        (due - area * fill.ratio_per_m2) / share.clamp(fill.lead_share_floor, 1.0);
                 }
                 let out = self.modulator.step(
                     t,
@@ -1379,9 +1383,10 @@ pub(crate) mod tests {
     fn a_cut_behind_its_fill_sinks_unless_it_struck_and_one_without_a_medium_does_not() {
         // The bucket stands still in contact: it sweeps nothing while the plan's fill
         // comes due, evenly over its 6.5 s (the test plan's drag runs level with its
-        // start). The fill's integral sinks the path at rate × (target × t / 6.5) — about
-        // 3 cm over 0.8 s at 0.5 m/s and 135 % — on top of what the force does, the same
-        // with and without. With 600 kN·m on the arm the reflex fires: then it does not.
+        // start). The fill's integral sinks the path at rate × (target × t / 6.5) over the
+        // lead floor 0.7 (the plan's share swept is below it) — about 4.7 cm over 0.8 s at
+        // 0.5 m/s and 135 % — on top of what the force does, the same with and without.
+        // With 600 kN·m on the arm the reflex fires: then it does not.
         let sink = |arm_nm: f64| {
             let mut tips = Vec::new();
             let mut strikes = 0;
@@ -1408,7 +1413,7 @@ pub(crate) mod tests {
         };
         let (z, strikes) = sink(3.0e5);
         assert_eq!(strikes, 0);
-        assert!((-0.05..-0.02).contains(&z), "with − without fill z = {z} m");
+        assert!((-0.06..-0.03).contains(&z), "with − without fill z = {z} m");
         let (z, strikes) = sink(6.0e5);
         assert!(strikes > 0);
         assert!(

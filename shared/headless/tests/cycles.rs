@@ -91,7 +91,10 @@ fn both(scenario: &str) -> (exc_headless::CycleResult, exc_headless::CycleResult
 // slides): the nominal cycle overloads, the modulated one spends at most 60 % as long
 // in overload (wrong-terrain) or less (buried-pipe: the strike on the pipe is
 // unavoidable without preview), never trips the force-overload check, and digs at least
-// 95 % as much (90 % over the pipe).
+// 90 % as much over the pipe; in wrong-terrain, where the nominal plan cuts too deep and
+// over-fills the bucket (153 % of rated load), the modulated one stops in the efficient
+// band (its fill target is 135 %: 4.26 t, 93 % of nominal's 4.60 t, since the fill's lead
+// floor; 4.43 t before it).
 
 #[test]
 fn wrong_terrain_modulation_removes_most_overloads() {
@@ -103,7 +106,16 @@ fn wrong_terrain_modulation_removes_most_overloads() {
     );
     assert!(modulated.report.overload_s < 0.6 * nominal.report.overload_s);
     assert!(!modulated.halted);
-    assert!(modulated.report.payload_t >= 0.95 * nominal.report.payload_t);
+    assert!(
+        nominal.report.fill_ratio > 1.5,
+        "{}",
+        nominal.report.fill_ratio
+    );
+    assert!(
+        (1.2..=1.5).contains(&modulated.report.fill_ratio),
+        "{}",
+        modulated.report.fill_ratio
+    );
 }
 
 #[test]
@@ -119,7 +131,7 @@ fn buried_pipe_modulation_removes_most_overloads() {
         "the nominal cut lifts the base on the pipe"
     );
     assert!(modulated.report.overload_s < nominal.report.overload_s);
-    // The modulated one at most briefly: 13 ms at a pitch of 6 µrad against nominal's
+    // The modulated one at most briefly: 17 ms at a pitch of 10 µrad against nominal's
     // 1.05 s and 0.031 rad at this commit (it was 0 before the fill was followed: the cut
     // is deeper when it meets the pipe, and the reflex then takes it off).
     assert!(
