@@ -638,8 +638,9 @@ impl Controller {
                 if let (Some(fill), Some(area)) = (&self.fill, swept_m2) {
                     let share = fill.reference.share_at(plan.elapsed_s);
                     let due = fill.target_ratio * share;
-                    plan.fill_behind =
-                        (due - area * fill.ratio_per_m2) / share.clamp(fill.lead_share_floor, 1.0);
+                    // (max/min, not clamp: no panic path in the loop, whatever the floor.)
+                    plan.fill_behind = (due - area * fill.ratio_per_m2)
+                        / share.max(fill.lead_share_floor).min(1.0);
                 }
                 let out = self.modulator.step(
                     t,
