@@ -138,6 +138,10 @@ pub struct FillConfig {
     /// (0, 1]. 1: the error due so far; below it the integral acts on an early shortfall
     /// by up to 1 / this harder.
     pub lead_share_floor: f64,
+    /// Ahead of the target the path rises only for the projected excess beyond this
+    /// (share of rated load, [0, 1]): a cut projected within the band's upper part is left
+    /// to fill. 0: it rises at any excess.
+    pub rise_deadband_ratio: f64,
     /// Bank density per soil preset (kg/m³): the swept volume's mass.
     pub bank_density_kg_per_m3: BTreeMap<String, f64>,
 }
@@ -338,6 +342,12 @@ impl ControlConfig {
                 f.lead_share_floor
             ));
         }
+        if !(f.rise_deadband_ratio.is_finite() && (0.0..=1.0).contains(&f.rise_deadband_ratio)) {
+            return Err(format!(
+                "`modulation.fill.rise_deadband_ratio` = {} must be in [0, 1]",
+                f.rise_deadband_ratio
+            ));
+        }
         for (preset, rho) in &f.bank_density_kg_per_m3 {
             if !(rho.is_finite() && (500.0..=5000.0).contains(rho)) {
                 return Err(format!(
@@ -461,6 +471,11 @@ mod tests {
                 "lead_share_floor = ",
                 "lead_share_floor = 0 #",
                 "fill.lead_share_floor",
+            ),
+            (
+                "rise_deadband_ratio = ",
+                "rise_deadband_ratio = -0.1 #",
+                "fill.rise_deadband_ratio",
             ),
             (
                 "sand = 1700.0",

@@ -136,9 +136,24 @@ struct FillFollow {
     max_offset_m: f64,
     target_ratio: f64,
     lead_share_floor: f64,
+    rise_deadband_ratio: f64,
     /// Width × bank density / rated load: the fill ratio per m² of swept area.
     ratio_per_m2: f64,
     reference: FillReference,
+}
+
+impl FillFollow {
+    /// The fill error projected to the cut's end (share of rated load, behind positive):
+    /// what is due by the plan's `share` of its sweep less what `swept_m2` weighs, over
+    /// that share (at least the lead floor); ahead of the target only the excess beyond
+    /// the rise deadband counts.
+    fn behind(&self, share: f64, swept_m2: f64) -> f64 {
+        let due = self.target_ratio * share;
+        // (max/min, not clamp: no panic path in the loop, whatever the floor.)
+        let behind =
+            (due - swept_m2 * self.ratio_per_m2) / share.max(self.lead_share_floor).min(1.0);
+        behind.max(0.0) + (behind + self.rise_deadband_ratio).min(0.0)
+    }
 }
 
 /// State checks → momentum observer → force-pattern modulator → DMP step → inverse
@@ -251,6 +266,7 @@ fn fill_follow(
         max_offset_m: config.max_offset_m,
         target_ratio: config.target_ratio,
         lead_share_floor: config.lead_share_floor,
+        rise_deadband_ratio: config.rise_deadband_ratio,
         ratio_per_m2: bucket.width_m * bank_density_kg_per_m3 / bucket.rated_load_kg,
         reference: FillReference::from_path(&[], 0.0),
     }))
@@ -637,10 +653,7 @@ impl Controller {
             Some(t) => {
                 if let (Some(fill), Some(area)) = (&self.fill, swept_m2) {
                     let share = fill.reference.share_at(plan.elapsed_s);
-                    let due = fill.target_ratio * share;
-                    // (max/min, not clamp: no panic path in the loop, whatever the floor.)
-                    plan.fill_behind = (due - area * fill.ratio_per_m2)
-                        / share.max(fill.lead_share_floor).min(1.0);
+                    plan.fill_behind = fill.behind(share, area);
                 }
                 let out = self.modulator.step(
                     t,
@@ -1424,6 +1437,33 @@ pub(crate) mod tests {
         let fill = &shipped().modulation.fill;
         assert!(fill_follow(fill, &params(), f64::NAN).is_err());
         assert!(fill_follow(fill, &params(), 50.0).is_err());
+    }
+
+    #[test]
+    fn the_fill_error_is_projected_to_the_cut_s_end_and_a_small_excess_lifts_nothing() {
+        let fill = fill_follow(&shipped().modulation.fill, &params(), 2000.0)
+            .unwrap()
+            .unwrap();
+        let (target, floor, dead) = (
+            fill.target_ratio,
+            fill.lead_share_floor,
+            fill.rise_deadband_ratio,
+        );
+        assert!(dead > 0.0 && floor < 1.0, "the shipped fill has both");
+        let area = |ratio: f64| ratio / fill.ratio_per_m2;
+        // 80 % of the sweep made, 30 % of the target swept: the shortfall projected.
+        let e = fill.behind(0.8, area(0.3 * target));
+        assert!((e - 0.5 * target / 0.8).abs() < 1e-9, "{e}");
+        // Early in the sweep the projection is over the floor, not the tiny share.
+        let e = fill.behind(0.1, area(0.0));
+        assert!((e - 0.1 * target / floor).abs() < 1e-9, "{e}");
+        // Ahead by less than the deadband: nothing; beyond it, only the excess.
+        assert_eq!(fill.behind(1.0, area(target + 0.9 * dead)), 0.0);
+        let e = fill.behind(1.0, area(target + dead + 0.2));
+        assert!((e + 0.2).abs() < 1e-9, "{e}");
+        // Behind, the deadband does not apply.
+        let e = fill.behind(1.0, area(target - 0.01));
+        assert!((e - 0.01).abs() < 1e-9, "{e}");
     }
 
     #[test]

@@ -93,8 +93,8 @@ fn both(scenario: &str) -> (exc_headless::CycleResult, exc_headless::CycleResult
 // unavoidable without preview), never trips the force-overload check, and digs at least
 // 90 % as much over the pipe; in wrong-terrain, where the nominal plan cuts too deep and
 // over-fills the bucket (153 % of rated load), the modulated one stops in the efficient
-// band (its fill target is 135 %: 4.26 t, 93 % of nominal's 4.60 t, since the fill's lead
-// floor; 4.43 t before it).
+// band (its fill target is 135 %, and it rises only for a projected excess beyond 140 %:
+// 4.43 t, 96 % of nominal's 4.60 t; 4.26 t when it rose at any excess).
 
 #[test]
 fn wrong_terrain_modulation_removes_most_overloads() {
