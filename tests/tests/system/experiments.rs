@@ -84,7 +84,7 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("plots");
     let out_arg = out.to_str().unwrap();
-    let campaign = |n: &str, first: &str, plots: bool| -> serde_json::Value {
+    let campaign = |n: &str, first: &str, extra: &[&str]| -> serde_json::Value {
         let mut args = vec![
             "experiments",
             "--campaign",
@@ -93,12 +93,10 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
             first,
             "--json",
         ];
-        if plots {
-            args.extend(["--out", out_arg]);
-        }
+        args.extend(extra);
         serde_json::from_str(exc_system_tests::exc_ok(&args).trim()).unwrap()
     };
-    let value = campaign("4", "41", true);
+    let value = campaign("4", "41", &["--out", out_arg]);
     let cases = value["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 4);
     for (i, case) in cases.iter().enumerate() {
@@ -164,13 +162,38 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
     }
     // Case 2 of the campaign from 41 is case 0 of the campaign from 43: same draw, same
     // world, same cycle.
-    let again = campaign("1", "43", false);
+    let again = campaign("1", "43", &["--reachability"]);
     let (a, b) = (&cases[2], &again["cases"][0]);
     assert_eq!(a["params"], b["params"]);
     for mode in ["nominal", "modulated"] {
         assert_eq!(a["runs"][mode]["payload_t"], b["runs"][mode]["payload_t"]);
         assert_eq!(a["runs"][mode]["overload_s"], b["runs"][mode]["overload_s"]);
     }
+    // `--reachability` (case 43 has no obstacle): the nominal cut at the plan's depth is
+    // one of those it digs, so the best clean fill is at least its fill when it is clean,
+    // and the reach lines say the ceiling per medium.
+    let nominal = &b["runs"]["nominal"];
+    assert!(b["obstacle"].is_null(), "{b}");
+    assert!(b["band_reachable"].is_boolean(), "{b}");
+    let best = &b["best_clean_fill_ratio"];
+    if nominal["overload_s"].as_f64() == Some(0.0) {
+        assert!(best.as_f64().unwrap() >= nominal["fill_ratio"].as_f64().unwrap());
+    } else {
+        assert!(best.is_null() || best.as_f64().unwrap() > 0.0, "{best}");
+    }
+    let reach_lines: Vec<&serde_json::Value> = again["acceptance"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|l| l["line"].as_str().unwrap().contains("some depth"))
+        .collect();
+    assert_eq!(reach_lines.len(), 2, "{reach_lines:?}");
+    let medium = b["medium"].as_str().unwrap();
+    let figures = reach_lines[0]["figures"].as_str().unwrap();
+    assert!(
+        best.is_null() || figures.contains(&format!("{medium} {:.2}", best.as_f64().unwrap())),
+        "{figures}"
+    );
 }
 
 #[test]

@@ -164,8 +164,9 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         .enumerate()
         .map(|(i, case)| {
             let mut value = case_json(numbers[i], case, &by_case[i], &campaign);
-            if let Some(reachable) = &reachable {
-                value["band_reachable"] = json!(reachable[i]);
+            if let Some(reach) = reachable.as_ref().and_then(|r| r[i]) {
+                value["band_reachable"] = json!(reach.in_band);
+                value["best_clean_fill_ratio"] = json!(reach.best_clean_fill);
             }
             value
         })
@@ -290,16 +291,36 @@ fn case_setup(
     Ok(setup)
 }
 
-/// Per case (None for obstacle cases): whether a nominal cut at the plan's own depth or
-/// one of [`REACH_SHIFTS_M`] lands in the band without overload — what any controller
-/// that only moves the cut up or down could reach on this plant.
+/// What `--reachability` found for one case without obstacles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reach {
+    /// A nominal cut at the plan's own depth or one of [`REACH_SHIFTS_M`] lands in the
+    /// band without overload.
+    in_band: bool,
+    /// The most any of those cuts filled without overload (share of rated load); `None`
+    /// when every one of them overloaded.
+    best_clean_fill: Option<f64>,
+}
+
+impl Reach {
+    fn add(&mut self, r: &CycleResult) {
+        if r.report.overload_s == 0.0 {
+            let fill = r.report.fill_ratio;
+            self.in_band |= BAND.contains(&fill);
+            self.best_clean_fill = Some(self.best_clean_fill.map_or(fill, |b| b.max(fill)));
+        }
+    }
+}
+
+/// Per case (None for obstacle cases): what a nominal cut at the plan's own depth or one
+/// of [`REACH_SHIFTS_M`] reaches without overload — what any controller that only moves
+/// the cut up or down could reach on this plant.
 fn reachability(
     args: &CampaignArgs<'_>,
     campaign: &Campaign,
     cases: &[Case],
     runs: &[Run],
-) -> anyhow::Result<Vec<Option<bool>>> {
-    let good = |r: &CycleResult| BAND.contains(&r.report.fill_ratio) && r.report.overload_s == 0.0;
+) -> anyhow::Result<Vec<Option<Reach>>> {
     let mut jobs = Vec::new();
     for (i, case) in cases.iter().enumerate() {
         if case.family == Family::Obstacle {
@@ -315,33 +336,40 @@ fn reachability(
         }
     }
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
-    let shifted: Vec<(usize, bool)> = crate::parallel::map(&jobs, |(i, setup)| {
-        let ok = run(setup, Mode::Nominal).is_ok_and(|r| good(&r));
+    let shifted: Vec<(usize, Option<CycleResult>)> = crate::parallel::map(&jobs, |(i, setup)| {
+        let result = run(setup, Mode::Nominal).ok();
         bar.inc(1);
-        (*i, ok)
+        (*i, result)
     });
     bar.finish_and_clear();
-    let mut reachable: Vec<Option<bool>> = cases
+    let mut reach: Vec<Option<Reach>> = cases
         .iter()
-        .enumerate()
-        .map(|(i, case)| {
-            (case.family != Family::Obstacle).then(|| {
-                runs.iter().any(|r| {
-                    r.case == i && r.mode == Mode::Nominal && r.result.as_ref().is_ok_and(good)
-                })
+        .map(|case| {
+            (case.family != Family::Obstacle).then_some(Reach {
+                in_band: false,
+                best_clean_fill: None,
             })
         })
         .collect();
-    for (i, ok) in shifted {
-        if ok && let Some(r) = reachable[i].as_mut() {
-            *r = true;
+    let own = runs
+        .iter()
+        .filter(|r| r.mode == Mode::Nominal)
+        .filter_map(|r| r.result.as_ref().ok().map(|result| (r.case, result)));
+    for (i, result) in own.chain(
+        shifted
+            .iter()
+            .filter_map(|(i, r)| r.as_ref().map(|r| (*i, r))),
+    ) {
+        if let Some(reach) = reach[i].as_mut() {
+            reach.add(result);
         }
     }
-    Ok(reachable)
+    Ok(reach)
 }
 
 /// The band lines among the cases where it is reachable.
-fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reachable: &[Option<bool>]) -> Vec<Line> {
+fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]) -> Vec<Line> {
+    let reachable: Vec<Option<bool>> = reach.iter().map(|r| r.map(|r| r.in_band)).collect();
     let members: Vec<usize> = (0..cases.len())
         .filter(|&i| reachable[i] == Some(true))
         .collect();
@@ -355,6 +383,24 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reachable: &[Option<boo
             .count() as f64
             / members.len().max(1) as f64
     };
+    // The physical ceiling per medium: the most a clean nominal cut at any depth filled.
+    let mut best: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut never_clean = 0;
+    for (case, r) in cases.iter().zip(reach) {
+        match r.map(|r| r.best_clean_fill) {
+            Some(Some(fill)) => best.entry(case.medium.as_str()).or_default().push(fill),
+            Some(None) => never_clean += 1,
+            None => {}
+        }
+    }
+    let ceiling = best
+        .iter_mut()
+        .map(|(medium, fills)| {
+            fills.sort_by(f64::total_cmp);
+            format!("{medium} {:.2}", fills[fills.len() / 2])
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
     [Mode::Modulated, Mode::ModulatedAdaptive]
         .iter()
         .map(|&mode| Line {
@@ -364,7 +410,7 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reachable: &[Option<boo
             ),
             holds: !members.is_empty() && rate(mode) >= 0.85,
             figures: format!(
-                "{:.0} % of {} cases (reachable: {} of {} without obstacles); nominal {:.0} %",
+                "{:.0} % of {} cases (reachable: {} of {} without obstacles); nominal {:.0} %; the most a nominal cut at those depths fills without overload, median by medium: {ceiling} ({never_clean} cases overload at every depth)",
                 100.0 * rate(mode),
                 members.len(),
                 members.len(),
