@@ -28,11 +28,6 @@ pub fn bin_dir() -> &'static Path {
             .args(["build", "--bins", "--quiet", "--workspace"]);
         if release {
             command.arg("--release");
-        } else {
-            // Resolve features as `cargo test` does (dev-dependencies unified in): the
-            // debug libraries the test build made are then fresh for the binaries, which
-            // otherwise rebuilt them with other features (≈ 40 s of a clean CI's test run).
-            command.arg("--tests");
         }
         let status = command.status().expect("cargo can be run");
         assert!(status.success(), "building the workspace binaries failed");
