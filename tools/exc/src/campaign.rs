@@ -292,7 +292,7 @@ fn case_setup(
 }
 
 /// What `--reachability` found for one case without obstacles.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Reach {
     /// A nominal cut at the plan's own depth or one of [`REACH_SHIFTS_M`] lands in the
     /// band without overload.
@@ -344,12 +344,7 @@ fn reachability(
     bar.finish_and_clear();
     let mut reach: Vec<Option<Reach>> = cases
         .iter()
-        .map(|case| {
-            (case.family != Family::Obstacle).then_some(Reach {
-                in_band: false,
-                best_clean_fill: None,
-            })
-        })
+        .map(|case| (case.family != Family::Obstacle).then(Reach::default))
         .collect();
     let own = runs
         .iter()
