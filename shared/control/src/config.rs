@@ -315,39 +315,29 @@ impl ControlConfig {
         };
         at_most("modulation.contact_force_n", m.contact_force_n, 1e6, "N")?;
         let f = &m.fill;
-        if !(f.rate_m_s.is_finite() && (0.0..=20.0).contains(&f.rate_m_s)) {
-            return Err(format!(
-                "`modulation.fill.rate_m_s` = {} must be in [0, 20] m/s",
-                f.rate_m_s
-            ));
-        }
-        if !(f.max_offset_m.is_finite() && (0.0..=2.0).contains(&f.max_offset_m)) {
-            return Err(format!(
-                "`modulation.fill.max_offset_m` = {} must be in [0, 2] m",
-                f.max_offset_m
-            ));
-        }
-        if !(f.target_ratio.is_finite() && f.target_ratio > 0.0 && f.target_ratio <= 3.0) {
-            return Err(format!(
-                "`modulation.fill.target_ratio` = {} must be in (0, 3]",
-                f.target_ratio
-            ));
-        }
-        if !(f.lead_share_floor.is_finite()
-            && f.lead_share_floor > 0.0
-            && f.lead_share_floor <= 1.0)
-        {
-            return Err(format!(
-                "`modulation.fill.lead_share_floor` = {} must be in (0, 1]",
-                f.lead_share_floor
-            ));
-        }
-        if !(f.rise_deadband_ratio.is_finite() && (0.0..=1.0).contains(&f.rise_deadband_ratio)) {
-            return Err(format!(
-                "`modulation.fill.rise_deadband_ratio` = {} must be in [0, 1]",
-                f.rise_deadband_ratio
-            ));
-        }
+        let fill_within = |key: &str, v: f64, lo: f64, hi: f64, lo_open: bool, unit: &str| {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                let open = if lo_open { "(" } else { "[" };
+                Err(format!(
+                    "`modulation.fill.{key}` = {v} must be in {open}{lo}, {hi}]{unit}"
+                ))
+            }
+        };
+        fill_within("rate_m_s", f.rate_m_s, 0.0, 20.0, false, " m/s")?;
+        fill_within("max_offset_m", f.max_offset_m, 0.0, 2.0, false, " m")?;
+        fill_within("target_ratio", f.target_ratio, 0.0, 3.0, true, "")?;
+        fill_within("lead_share_floor", f.lead_share_floor, 0.0, 1.0, true, "")?;
+        fill_within(
+            "rise_deadband_ratio",
+            f.rise_deadband_ratio,
+            0.0,
+            1.0,
+            false,
+            "",
+        )?;
         for (preset, rho) in &f.bank_density_kg_per_m3 {
             if !(rho.is_finite() && (500.0..=5000.0).contains(rho)) {
                 return Err(format!(
