@@ -277,13 +277,26 @@ pub fn exc(args: &[&str]) -> std::process::Output {
 /// The stdout of `exc <args>`, which must succeed.
 pub fn exc_ok(args: &[&str]) -> String {
     let out = exc(args);
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{args:?}: {stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
+    assert!(out.status.success(), "{}", failure(args, &out));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// What a failed `exc <args>` said, the part that explains it last: stderr, then its
+/// warnings and errors gathered, then stdout (the summary says why a run ended). A CI
+/// excerpt keeps the head and the tail of a long failure and cuts the middle.
+pub fn failure(args: &[&str], out: &std::process::Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains(" WARN ") || l.contains(" ERROR ") || l.starts_with("exc: "))
+        .collect();
+    format!(
+        "exc {args:?}: {}\n--- stderr ---\n{stderr}\n--- its warnings and errors ---\n{}\n\
+         --- stdout ---\n{}",
+        out.status,
+        warnings.join("\n"),
+        String::from_utf8_lossy(&out.stdout)
+    )
 }
 
 /// `exc <args>` must refuse its input (exit code 2) with `needle` in what it says.
