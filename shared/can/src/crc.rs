@@ -32,6 +32,25 @@ const TABLE: [u8; 256] = {
     table
 };
 
+/// `SHIFTED[k][x]`: what byte `x` leaves in the register when `k` more bytes follow it,
+/// those bytes' own share aside. The CRC is linear, so a payload's checksum is the XOR of
+/// one lookup per byte, each independent of the others (a byte-serial loop waits for
+/// each lookup before the next): `SHIFTED[0]` is [`TABLE`], and each next table is the
+/// one before it followed by a zero byte.
+const SHIFTED: [[u8; 256]; 8] = {
+    let mut tables = [TABLE; 8];
+    let mut k = 1;
+    while k < 8 {
+        let mut x = 0;
+        while x < 256 {
+            tables[k][x] = TABLE[tables[k - 1][x] as usize];
+            x += 1;
+        }
+        k += 1;
+    }
+    tables
+};
+
 const INIT: u8 = 0xFF;
 const XOR_OUT: u8 = 0xFF;
 
@@ -60,15 +79,30 @@ pub fn id_state(id: u32) -> u8 {
 
 /// [`frame_checksum`] from the identifier's [`id_state`].
 pub fn payload_checksum(id_state: u8, data: &[u8; 8], len: usize, checksum_byte: usize) -> u8 {
-    let payload = &data[..len.min(8)];
-    let crc = match (
-        payload.get(..checksum_byte),
-        payload.get(checksum_byte + 1..),
-    ) {
-        (Some(before), Some(after)) => update(update(id_state, before), after),
-        // The checksum byte is outside the payload: every byte counts.
-        _ => update(id_state, payload),
+    let len = len.min(8);
+    let word = u64::from_le_bytes(*data);
+    // The covered bytes, in order from the lowest byte of a word: the payload without
+    // the checksum's byte (when that byte is inside it).
+    let (covered, n) = if checksum_byte < len {
+        let low = word & ((1u64 << (8 * checksum_byte)) - 1);
+        let high = (word >> (8 * checksum_byte) >> 8) << (8 * checksum_byte);
+        (low | high, len - 1)
+    } else {
+        (word, len)
     };
+    if n == 0 {
+        return id_state ^ XOR_OUT;
+    }
+    // Right-aligned in 8 slots, the identifier's state folded into the first byte: the
+    // empty slots before it are zero bytes from state zero, which leave it zero. One
+    // lookup per slot, by how many slots follow it, and none waits for another.
+    let mask = u64::MAX >> (8 * (8 - n));
+    let slots = ((covered & mask) ^ u64::from(id_state)) << (8 * (8 - n));
+    let bytes = slots.to_le_bytes();
+    let mut crc = 0;
+    for (j, &byte) in bytes.iter().enumerate() {
+        crc ^= SHIFTED[7 - j][usize::from(byte)];
+    }
     crc ^ XOR_OUT
 }
 
@@ -123,6 +157,36 @@ mod tests {
             for prefix in [0x00u8, 0x5A, 0xFF] {
                 let bytes = [prefix, byte, byte.wrapping_mul(7)];
                 assert_eq!(crc8_sae_j1850(&bytes), crc8_bitwise(&bytes));
+            }
+        }
+    }
+
+    #[test]
+    fn the_payload_checksum_is_the_byte_serial_crc() {
+        // Every length and checksum position, payloads from a fixed LCG.
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        for _ in 0..2000 {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let data = seed.to_le_bytes();
+            let id_state = (seed >> 7) as u8;
+            for len in 0..=8 {
+                for checksum_byte in 0..=8 {
+                    let payload = &data[..len];
+                    let serial = match (
+                        payload.get(..checksum_byte),
+                        payload.get(checksum_byte + 1..),
+                    ) {
+                        (Some(b), Some(a)) => update(update(id_state, b), a),
+                        _ => update(id_state, payload),
+                    } ^ XOR_OUT;
+                    assert_eq!(
+                        payload_checksum(id_state, &data, len, checksum_byte),
+                        serial,
+                        "{data:02x?} len {len} checksum byte {checksum_byte}"
+                    );
+                }
             }
         }
     }

@@ -131,6 +131,28 @@ pub struct DynamicsAt {
     pub gravity: Vector3<f64>,
     /// τ_μ(θ̇) (N·m).
     pub friction: Vector3<f64>,
+    /// M's Cholesky factor as nalgebra keeps it (its strict upper triangle is garbage),
+    /// or `None` when M is not positive definite: a plant step solves with one M two or
+    /// three times.
+    mass_factor: Option<Matrix3<f64>>,
+}
+
+impl DynamicsAt {
+    /// The terms from their parts, M factorised once.
+    fn new(
+        mass: Matrix3<f64>,
+        coriolis: Matrix3<f64>,
+        gravity: Vector3<f64>,
+        friction: Vector3<f64>,
+    ) -> Self {
+        Self {
+            mass,
+            coriolis,
+            gravity,
+            friction,
+            mass_factor: mass.cholesky().map(|c| c.unpack_dirty()),
+        }
+    }
 }
 
 impl ArmDynamics {
@@ -353,12 +375,12 @@ impl ArmDynamics {
     /// [`Self::at`] at a [`Posture`].
     pub fn at_posture(&self, posture: &Posture, theta_dot: &Vector3<f64>) -> DynamicsAt {
         let (mass, coriolis) = self.mass_and_coriolis_at(posture, theta_dot);
-        DynamicsAt {
+        DynamicsAt::new(
             mass,
             coriolis,
-            gravity: self.gravity_torque_of(&posture.links),
-            friction: self.friction_torque(theta_dot),
-        }
+            self.gravity_torque_of(&posture.links),
+            self.friction_torque(theta_dot),
+        )
     }
 
     /// g(θ) of eq. 2.1 = ∂V/∂θ: the joint torque that holds the arm still against gravity
@@ -423,11 +445,8 @@ impl ArmDynamics {
         torque_nm: &Vector3<f64>,
     ) -> Result<Vector3<f64>, DynamicsError> {
         let rhs = torque_nm - at.coriolis * theta_dot - at.gravity - at.friction;
-        let chol = at
-            .mass
-            .cholesky()
-            .ok_or(DynamicsError::NotPositiveDefinite)?;
-        let acc = chol.solve(&rhs);
+        let factor = at.mass_factor.ok_or(DynamicsError::NotPositiveDefinite)?;
+        let acc = nalgebra::Cholesky::pack_dirty(factor).solve(&rhs);
         if acc.iter().all(|v| v.is_finite()) {
             Ok(acc)
         } else {
