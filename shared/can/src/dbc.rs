@@ -10,7 +10,7 @@ use exc_messages::CanFrame;
 
 use crate::crc::{self, payload_checksum};
 use crate::error::{CanError, DbcError};
-use crate::signal::{ByteOrder, Signal};
+use crate::signal::{ByteOrder, Encoding, Signal};
 
 /// Name of the rolling-counter signal every message must have.
 pub const COUNTER_SIGNAL: &str = "Counter";
@@ -177,7 +177,9 @@ pub struct FrameEncoder<const N: usize> {
     len: u8,
     id_crc: u8,
     checksum_byte: usize,
-    counter: Signal,
+    counter: Encoding,
+    fields: [Encoding; N],
+    /// The signals themselves, for the names an error gives.
     signals: [Signal; N],
 }
 
@@ -202,38 +204,49 @@ impl<const N: usize> FrameEncoder<N> {
             len: m.len,
             id_crc: m.id_crc,
             checksum_byte: m.checksum_byte,
-            counter: m.counter_signal().clone(),
+            counter: m.counter_signal().encoding(),
+            fields: signals.map(|key| m.signals[usize::from(key.signal)].encoding()),
             signals: signals.map(|key| m.signals[usize::from(key.signal)].clone()),
         })
+    }
+
+    /// The error of `value` for signal `k`, outside its range.
+    #[cold]
+    fn out_of_range(&self, k: usize, value: f64) -> CanError {
+        let signal = &self.signals[k];
+        CanError::OutOfRange {
+            message: self.name.clone(),
+            signal: signal.name.clone(),
+            value,
+            min: signal.min,
+            max: signal.max,
+        }
     }
 
     /// The frame of `values` (physical, in the order the encoder was built with) and
     /// rolling counter `counter`; a value outside its signal's `[min, max]` (or NaN) is
     /// refused, naming it, as [`Dbc::encode`] does.
     pub fn encode(&self, values: [f64; N], counter: u8) -> Result<CanFrame, CanError> {
-        let mut data = [0u8; 8];
-        for (signal, value) in self.signals.iter().zip(values) {
-            let raw = signal.to_raw(value).ok_or_else(|| CanError::OutOfRange {
-                message: self.name.clone(),
-                signal: signal.name.clone(),
-                value,
-                min: signal.min,
-                max: signal.max,
-            })?;
-            signal.put_raw(&mut data, raw);
+        // The payload built as one little-endian word, in registers.
+        let mut word = 0u64;
+        for (k, (field, value)) in self.fields.iter().zip(values).enumerate() {
+            let raw = field
+                .raw_of(value)
+                .ok_or_else(|| self.out_of_range(k, value))?;
+            word = field.insert(word, raw);
         }
-        self.counter.put_raw(&mut data, i128::from(counter));
+        word = self.counter.insert(word, i128::from(counter));
         let checksum = payload_checksum(
             self.id_crc,
-            &data,
+            &word.to_le_bytes(),
             usize::from(self.len),
             self.checksum_byte,
         );
-        // The checksum goes in as a word, not a byte: a byte stored into `data` and the
-        // whole word loaded right after (the frame's copy) stalls the store buffer (half
-        // of an encode's time, measured).
+        // The checksum goes in as a word too: a byte stored into the payload and the
+        // whole payload loaded right after stalls the store buffer (measured: half of an
+        // encode).
         let shift = 8 * self.checksum_byte as u32;
-        let word = u64::from_le_bytes(data) & !(0xFF_u64 << shift) | u64::from(checksum) << shift;
+        let word = word & !(0xFF_u64 << shift) | u64::from(checksum) << shift;
         let data = word.to_le_bytes();
         Ok(CanFrame {
             id: self.id,

@@ -182,7 +182,14 @@ pub fn fix_type(fix: GnssFix) -> f64 {
 /// Wraps an angle to (-π, π].
 pub fn wrap_angle(angle_rad: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
-    let wrapped = angle_rad - TAU * (angle_rad / TAU).round();
+    // `round` is a library call without SSE4.1; within half a turn it is ±0, and
+    // `angle − TAU × ±0` is `angle + 0` (−0 becomes +0, as it does there).
+    let turns = angle_rad / TAU;
+    let wrapped = if turns.abs() < 0.5 {
+        angle_rad + 0.0
+    } else {
+        angle_rad - TAU * turns.round()
+    };
     if wrapped <= -PI {
         wrapped + TAU
     } else {
@@ -280,6 +287,46 @@ impl J1939Id {
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn wrap_angle_is_the_rounding_formula_to_the_bit() {
+        use std::f64::consts::TAU;
+        let reference = |a: f64| {
+            let w = a - TAU * (a / TAU).round();
+            if w <= -PI { w + TAU } else { w }
+        };
+        let mut angles = vec![
+            0.0,
+            -0.0,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+            0.5 * TAU,
+            -0.5 * TAU,
+            1e-300,
+            -1e-300,
+            3.0 * TAU,
+            -3.0 * TAU,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            1e17,
+            -1e17,
+        ];
+        for k in -2000..2000i32 {
+            angles.push(f64::from(k) * 0.00731);
+            angles.push(PI.next_up() * f64::from(k.signum()));
+            angles.push(PI.next_down() * f64::from(k.signum()));
+        }
+        for a in angles {
+            let (got, want) = (wrap_angle(a), reference(a));
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "{a:e}"
+            );
+        }
+    }
 
     #[test]
     fn j1939_split_and_join() {

@@ -291,6 +291,47 @@ impl Signal {
     /// Raw value of a physical one, or `None` when outside `[min, max]` (or NaN).
     #[inline]
     pub(crate) fn to_raw(&self, physical: f64) -> Option<i128> {
+        self.encoding().raw_of(physical)
+    }
+
+    /// What encoding needs of it.
+    pub(crate) fn encoding(&self) -> Encoding {
+        Encoding {
+            min: self.min,
+            max: self.max,
+            offset: self.offset,
+            factor: self.factor,
+            raw_min: self.raw_min,
+            raw_max: self.raw_max,
+            layout: self.layout,
+        }
+    }
+
+    /// Writes a raw value (two's complement truncated to `size` bits) into `data`.
+    #[inline]
+    pub(crate) fn put_raw(&self, data: &mut [u8; 8], raw: i128) {
+        self.layout.insert(data, raw as u64);
+    }
+}
+
+/// What encoding one signal needs, copied out of its [`Signal`]: a frame encoder keeps
+/// these side by side rather than whole signals (whose names, units and comments are for
+/// messages and errors).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Encoding {
+    min: f64,
+    max: f64,
+    offset: f64,
+    factor: f64,
+    raw_min: i128,
+    raw_max: i128,
+    layout: BitLayout,
+}
+
+impl Encoding {
+    /// [`Signal::to_raw`].
+    #[inline]
+    pub(crate) fn raw_of(&self, physical: f64) -> Option<i128> {
         if !(self.min <= physical && physical <= self.max) {
             return None;
         }
@@ -306,10 +347,18 @@ impl Signal {
         Some(raw.clamp(self.raw_min, self.raw_max))
     }
 
-    /// Writes a raw value (two's complement truncated to `size` bits) into `data`.
+    /// `word` (a payload as a little-endian word) with the signal's bits set to `raw`
+    /// (two's complement truncated to its size), the others left alone: what
+    /// [`Signal::put_raw`] does to the payload's bytes.
     #[inline]
-    pub(crate) fn put_raw(&self, data: &mut [u8; 8], raw: i128) {
-        self.layout.insert(data, raw as u64);
+    pub(crate) fn insert(&self, word: u64, raw: i128) -> u64 {
+        let l = &self.layout;
+        let bits = ((raw as u64) & l.mask) << l.shift;
+        let bits = match l.byte_order {
+            ByteOrder::LittleEndian => bits,
+            ByteOrder::BigEndian => bits.swap_bytes(),
+        };
+        (word & !l.occupied) | bits
     }
 }
 
@@ -448,6 +497,37 @@ mod tests {
             // Signed 1-bit: the only values are 0 and -1.
             let s = signal(13, 1, order, true);
             assert_eq!(s.raw(&[0, 0x20, 0, 0, 0, 0, 0, 0]), -1);
+        }
+    }
+
+    #[test]
+    fn the_encoding_word_is_what_put_raw_writes() {
+        // Every Intel and Motorola layout that fits 8 bytes, raw values from an LCG, into
+        // payloads that already hold bits.
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        for order in [ByteOrder::LittleEndian, ByteOrder::BigEndian] {
+            for start in 0..64 {
+                for size in 1..=64 {
+                    let Ok(s) =
+                        Signal::new("s", start, size, order, true, 1.0, 0.0, (0.0, 0.0), "", 8)
+                    else {
+                        continue;
+                    };
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let before = seed.to_le_bytes();
+                    let raw = i128::from(seed.rotate_left(17) as i64);
+                    let mut data = before;
+                    s.put_raw(&mut data, raw);
+                    let word = s.encoding().insert(u64::from_le_bytes(before), raw);
+                    assert_eq!(
+                        word.to_le_bytes(),
+                        data,
+                        "{order:?} start {start} size {size}"
+                    );
+                }
+            }
         }
     }
 

@@ -69,8 +69,18 @@ pub struct Cylinder {
 
 /// Wraps an angle to (−π, π].
 pub(crate) fn wrap_angle_rad(a: f64) -> f64 {
-    let w = a.rem_euclid(2.0 * PI);
-    if w > PI { w - 2.0 * PI } else { w }
+    // `rem_euclid` is a library `fmod`; within one turn of zero it is `a` or `a + 2π`
+    // (fmod of |a| < 2π is `a` itself), the same value to the bit.
+    let turn = 2.0 * PI;
+    let w = if (0.0..turn).contains(&a) {
+        a
+    } else if a > -turn && a < 0.0 {
+        // (At −2π itself fmod gives −0, and −0 is kept: not this branch.)
+        a + turn
+    } else {
+        a.rem_euclid(turn)
+    };
+    if w > PI { w - turn } else { w }
 }
 
 impl Cylinder {
@@ -302,6 +312,46 @@ impl Cylinders {
 mod tests {
     use super::*;
     use crate::ExcavatorModel;
+
+    #[test]
+    fn wrap_angle_rad_is_rem_euclid_to_the_bit() {
+        const TAU: f64 = 2.0 * PI;
+        let reference = |a: f64| {
+            let w = a.rem_euclid(TAU);
+            if w > PI { w - TAU } else { w }
+        };
+        let mut angles = vec![
+            0.0,
+            -0.0,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+            0.5 * TAU,
+            -0.5 * TAU,
+            1e-300,
+            -1e-300,
+            3.0 * TAU,
+            -3.0 * TAU,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            1e17,
+            -1e17,
+        ];
+        for k in -2000..2000i32 {
+            angles.push(f64::from(k) * 0.00731);
+            angles.push(PI.next_up() * f64::from(k.signum()));
+            angles.push(PI.next_down() * f64::from(k.signum()));
+        }
+        for a in angles {
+            let (got, want) = (wrap_angle_rad(a), reference(a));
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "{a:e}"
+            );
+        }
+    }
 
     fn model() -> (MachineParams, ExcavatorModel) {
         let p = MachineParams::embedded_default().expect("valid embedded config");

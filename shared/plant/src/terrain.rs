@@ -385,8 +385,9 @@ impl Terrain {
         if !(u >= 0.0 && u < last as f64) {
             return 0.0;
         }
-        // 0 ≤ u < last, so the cast is in range.
-        let k = u.floor() as usize;
+        // 0 ≤ u < last, so the cast is in range (and truncation is the floor: `floor` is a
+        // library call without SSE4.1).
+        let k = u as usize;
         (self.heights_m[k + 1] - self.heights_m[k]) / self.cell_m
     }
 
@@ -450,22 +451,24 @@ impl Terrain {
         } else if u >= last as f64 {
             (last, 0.0)
         } else {
-            // 0 < u < last, so the cast is in range.
-            let k = u.floor() as usize;
+            // 0 < u < last, so the cast is in range (truncation is the floor).
+            let k = u as usize;
             (k, u - k as f64)
         }
     }
 
     /// Cell containing `x_m`, clamped to the terrain (cells are [lo, hi) intervals).
     fn cell_index(&self, x_m: f64) -> usize {
-        let u = ((x_m - self.x_min_m) / self.cell_m).floor();
+        // The floor of `u` without `floor` (a library call without SSE4.1): ⌊u⌋ ≤ 0 is
+        // u < 1, ⌊u⌋ ≥ last (a whole number) is u ≥ last, and between them truncation is
+        // the floor.
+        let u = (x_m - self.x_min_m) / self.cell_m;
         let last = self.heights_m.len() - 1;
-        if u.is_nan() || u <= 0.0 {
+        if u.is_nan() || u < 1.0 {
             0
         } else if u >= last as f64 {
             last
         } else {
-            // 0 < u < last.
             u as usize
         }
     }
