@@ -111,7 +111,9 @@ fn benches(c: &mut Criterion) {
         b.iter(|| model.kinematics.inverse_ignoring_limits(black_box(&pose)))
     });
 
-    let medium = control.medium("clay").expect("clay");
+    let medium = control
+        .medium("clay", exc_control::PatternKind::Experts)
+        .expect("clay");
     let mut controller = Controller::new(
         &params,
         &control,

@@ -99,12 +99,25 @@ pub struct ModulationConfig {
     pub deadband_sd: f64,
     /// Estimated tip force (N) that marks ground contact: the pattern's time starts there.
     pub contact_force_n: f64,
-    /// The pattern's scale per soil preset (the thesis's hand-set medium factor).
+    /// The experts' pattern's scale per soil preset (the thesis's hand-set medium
+    /// factor), for the learned plans' patterns.
     pub pattern_scale: BTreeMap<String, f64>,
+    /// The same for the taught paths' pattern (`taught_pattern`).
+    pub taught_pattern_scale: BTreeMap<String, f64>,
     /// The online estimate of that scale (`modulated-adaptive`).
     pub adaptive: AdaptiveScale,
     /// The fill followed besides the force (`crate::fill`).
     pub fill: FillConfig,
+}
+
+/// Which pattern a medium factor is for: the two are measured on different paths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PatternKind {
+    /// The experts' patterns the learned plans follow (`modulation.pattern`, `pattern_set`
+    /// or the plan's own).
+    Experts,
+    /// The taught paths' pattern (`modulation.taught_pattern`).
+    Taught,
 }
 
 /// What the controller is told of the soil it digs, by its preset's name (as an operator
@@ -235,31 +248,34 @@ impl ControlConfig {
         })
     }
 
-    /// The medium factor for a soil preset; an unknown preset is an error naming it.
-    pub fn pattern_scale(&self, preset: &str) -> Result<f64, ControlError> {
-        self.modulation
-            .pattern_scale
+    /// The medium factor of `kind`'s pattern for a soil preset; an unknown preset is an
+    /// error naming it.
+    pub fn pattern_scale(&self, preset: &str, kind: PatternKind) -> Result<f64, ControlError> {
+        let (key, table) = match kind {
+            PatternKind::Experts => ("pattern_scale", &self.modulation.pattern_scale),
+            PatternKind::Taught => (
+                "taught_pattern_scale",
+                &self.modulation.taught_pattern_scale,
+            ),
+        };
+        table
             .get(preset)
             .copied()
             .ok_or_else(|| ControlError::Config {
                 origin: "control.toml".into(),
                 reason: format!(
-                    "`modulation.pattern_scale.{preset}` is missing: known presets are {}",
-                    self.modulation
-                        .pattern_scale
-                        .keys()
-                        .cloned()
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    "`modulation.{key}.{preset}` is missing: known presets are {}",
+                    table.keys().cloned().collect::<Vec<_>>().join(", ")
                 ),
             })
     }
 
-    /// What the controller is told of the soil preset `preset`: its pattern scale and
-    /// bank density; an unknown preset is an error naming the key.
-    pub fn medium(&self, preset: &str) -> Result<Medium, ControlError> {
+    /// What the controller is told of the soil preset `preset` when it follows `kind`'s
+    /// pattern: its pattern scale and bank density; an unknown preset is an error naming
+    /// the key.
+    pub fn medium(&self, preset: &str, kind: PatternKind) -> Result<Medium, ControlError> {
         Ok(Medium {
-            pattern_scale: self.pattern_scale(preset)?,
+            pattern_scale: self.pattern_scale(preset, kind)?,
             bank_density_kg_per_m3: Some(self.fill_density(preset)?),
         })
     }
@@ -345,11 +361,16 @@ impl ControlConfig {
                 ));
             }
         }
-        for (preset, scale) in &m.pattern_scale {
-            if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
-                return Err(format!(
-                    "`modulation.pattern_scale.{preset}` = {scale} must be in (0, 10]"
-                ));
+        for (key, table) in [
+            ("pattern_scale", &m.pattern_scale),
+            ("taught_pattern_scale", &m.taught_pattern_scale),
+        ] {
+            for (preset, scale) in table {
+                if !(scale.is_finite() && *scale > 0.0 && *scale <= 10.0) {
+                    return Err(format!(
+                        "`modulation.{key}.{preset}` = {scale} must be in (0, 10]"
+                    ));
+                }
             }
         }
         let s = &self.state;
@@ -411,10 +432,23 @@ mod tests {
     #[test]
     fn shipped_config_loads() {
         let c = ControlConfig::from_toml_str(SHIPPED, "config/control.toml").unwrap();
-        assert_eq!(c.pattern_scale("clay").unwrap(), 1.0);
-        assert!(c.pattern_scale("gravel").is_ok());
-        let e = c.pattern_scale("peat").unwrap_err().to_string();
-        assert!(e.contains("pattern_scale.peat"), "{e}");
+        // The taught cycle's pattern is the taught cycle's own force in clay.
+        assert_eq!(c.pattern_scale("clay", PatternKind::Taught).unwrap(), 1.0);
+        for kind in [PatternKind::Experts, PatternKind::Taught] {
+            for preset in ["clay", "gravel", "sand"] {
+                assert!(c.pattern_scale(preset, kind).is_ok(), "{preset} {kind:?}");
+            }
+        }
+        let e = c
+            .pattern_scale("peat", PatternKind::Experts)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("modulation.pattern_scale.peat"), "{e}");
+        let e = c
+            .pattern_scale("peat", PatternKind::Taught)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("modulation.taught_pattern_scale.peat"), "{e}");
         assert_eq!(c.fill_density("clay").unwrap(), 2000.0);
         let e = c.fill_density("peat").unwrap_err().to_string();
         assert!(e.contains("bank_density_kg_per_m3.peat"), "{e}");
@@ -434,7 +468,16 @@ mod tests {
                 "contact_force_n = nan #",
                 "contact_force_n",
             ),
-            ("clay = 1.0", "clay = 0.0", "pattern_scale.clay"),
+            (
+                "clay = 1.1 ",
+                "clay = 0.0 ",
+                "modulation.pattern_scale.clay",
+            ),
+            (
+                "gravel = 0.85 ",
+                "gravel = -1 ",
+                "modulation.taught_pattern_scale.gravel",
+            ),
             ("window_s = 2.0", "window_s = 0.0", "adaptive.window_s"),
             (
                 "scale_range = [0.3, 1.5]",

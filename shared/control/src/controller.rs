@@ -11,7 +11,7 @@ use exc_observer::{MomentumObserver, ObserverInput};
 use nalgebra::{Vector2, Vector3};
 
 use crate::ControlError;
-use crate::config::{ControlConfig, Medium, StateChecks};
+use crate::config::{ControlConfig, Medium, PatternKind, StateChecks};
 use crate::fill::{EdgeTrace, FillReference, SweptFill};
 use crate::plan::tip_dmp_of;
 use crate::reflex::{MachineLimits, ReflexInput, ReflexOutput, StrikeReflex};
@@ -427,7 +427,12 @@ impl Controller {
         };
         let params = MachineParams::load(dir.join("excavator.toml"))
             .map_err(|e| config_error("excavator.toml", e.to_string()))?;
-        let medium = control.medium(soil)?;
+        let kind = if taught_pattern {
+            PatternKind::Taught
+        } else {
+            PatternKind::Experts
+        };
+        let medium = control.medium(soil, kind)?;
         Self::new(&params, &control, dmp, patterns, medium, mode)
     }
 

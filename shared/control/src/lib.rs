@@ -26,8 +26,8 @@ pub mod reflex;
 mod transfer;
 
 pub use config::{
-    ControlConfig, FillConfig, Medium, ModulationConfig, PatternSource, ReflexConfig, StateChecks,
-    Tracking,
+    ControlConfig, FillConfig, Medium, ModulationConfig, PatternKind, PatternSource, ReflexConfig,
+    StateChecks, Tracking,
 };
 pub use controller::{ControlMode, ControlOutput, ControlStats, Controller};
 pub use controller_loop::{ControllerLoop, LoopOutput, STATUS_EVERY};

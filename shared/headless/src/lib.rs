@@ -21,7 +21,7 @@ pub mod campaign;
 use std::path::{Path, PathBuf};
 
 use exc_can::{StateDecoder, StateDecoderConfig};
-use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, plan};
+use exc_control::{ControlConfig, ControlMode, ControlOutput, Controller, PatternKind, plan};
 use exc_dmp::DmpConfig;
 use exc_learn::planner::{FeatureBias, LearnedPlanner};
 use exc_messages::{
@@ -166,7 +166,7 @@ impl CycleSetup {
         parse_mode(&sim.scenario.supervisor.mode)
             .map_err(|e| HeadlessError::Config(format!("supervisor.mode: {e}")))?;
         control
-            .pattern_scale(&sim.scenario.soil.preset)
+            .pattern_scale(&sim.scenario.soil.preset, PatternKind::Taught)
             .map_err(config_error)?;
         let force_limit_n =
             exc_supervisor::SupervisorConfig::load(&config_dir.join("supervisor.toml"))
@@ -203,6 +203,10 @@ impl CycleSetup {
             .control
             .learned_patterns(config_dir)
             .map_err(config_error)?;
+        setup
+            .control
+            .pattern_scale(&setup.sim.scenario.soil.preset, PatternKind::Experts)
+            .map_err(config_error)?;
         let policy = exc_policy::Policy::load(model).map_err(config_error)?;
         policy
             .check_dmp(setup.dmp.tau_s, setup.dmp.basis, setup.dmp.gains.alpha_s)
@@ -219,6 +223,15 @@ impl CycleSetup {
             features,
         });
         Ok(setup)
+    }
+
+    /// Which pattern the controller follows: the experts' with the learned planner, the
+    /// taught cycle's on the taught path.
+    pub fn pattern_kind(&self) -> PatternKind {
+        match self.learned {
+            Some(_) => PatternKind::Experts,
+            None => PatternKind::Taught,
+        }
     }
 
     /// The nominal plan for now: the scenario's taught path imitated as DMPs, told the
@@ -340,7 +353,7 @@ pub fn run_cycle(
     let control_mode = mode.control_mode().unwrap_or(ControlMode::Nominal);
     let medium = setup
         .control
-        .medium(&scenario.soil.preset)
+        .medium(&scenario.soil.preset, setup.pattern_kind())
         .map_err(config_error)?;
     // Open loop replays the taught path whatever the controller says: its plan's clock
     // must run at real time, not wait for a bucket it does not command.

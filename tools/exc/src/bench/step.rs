@@ -52,7 +52,9 @@ pub fn run(seconds: f64) -> anyhow::Result<StepReport> {
     })?;
     let model = exc_model::ExcavatorModel::new(&setup.sim.machine)?;
     let plan = setup.nominal_plan()?;
-    let medium = setup.control.medium(&setup.sim.scenario.soil.preset)?;
+    let medium = setup
+        .control
+        .medium(&setup.sim.scenario.soil.preset, setup.pattern_kind())?;
     let new_controller = || -> anyhow::Result<Controller> {
         let mut c = Controller::new(
             &setup.sim.machine,
