@@ -147,8 +147,39 @@ fn buried_pipe_modulation_removes_most_overloads() {
 }
 
 #[test]
+fn taught_paths_and_learned_plans_follow_their_own_pattern_s_medium_factor() {
+    // The two patterns' factors are measured on different paths (config/control.toml):
+    // a gravel cut on the taught path must not be judged by the experts' factor.
+    let control = exc_control::ControlConfig::load(&config_dir().join("control.toml")).unwrap();
+    let model = config_dir().join("planner/model.toml");
+    let taught = CycleSetup::load(&config_dir(), "flat-gravel", &[]).unwrap();
+    let learned = CycleSetup::load_learned(&config_dir(), "flat-gravel", &[], &model).unwrap();
+    for (setup, kind) in [
+        (&taught, exc_control::PatternKind::Taught),
+        (&learned, exc_control::PatternKind::Experts),
+    ] {
+        assert_eq!(setup.pattern_kind(), kind);
+        let r = run_cycle(setup, Mode::Modulated, false, |_| {}).unwrap();
+        assert_eq!(
+            r.pattern_scale,
+            control.pattern_scale("gravel", kind).unwrap()
+        );
+    }
+    let scales = [
+        exc_control::PatternKind::Taught,
+        exc_control::PatternKind::Experts,
+    ]
+    .map(|kind| control.pattern_scale("gravel", kind).unwrap());
+    assert_ne!(
+        scales[0], scales[1],
+        "the shipped factors differ: {scales:?}"
+    );
+}
+
+#[test]
 fn the_adaptive_scale_finds_the_medium_without_its_preset() {
-    // The presets of control.toml were measured over the whole dig of this taught cycle;
+    // The taught pattern's factors (control.toml `taught_pattern_scale`) were measured over
+    // the whole dig of this taught cycle;
     // the adaptive mode sees only the first part of each cut and no preset.
     let mut found = Vec::new();
     for (soil, preset) in [("clay", 1.0), ("gravel", 0.85), ("sand", 0.51)] {
