@@ -22,7 +22,7 @@ use exc_messages::{
     FixedVec, GROUND_PROFILE_MAX_CELLS, GroundProfile, Header, LidarPoint, Name, TerrainFeatures,
 };
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra_lm::{Dyn, Owned, U5, Vector5};
+use nalgebra::{Dyn, Owned, U5, Vector5};
 use serde::Deserialize;
 
 /// Settings of the extraction (`config/lidar-features.toml`).
@@ -252,9 +252,9 @@ impl LeastSquaresProblem<f64, Dyn, U5> for LineAndGaussian<'_> {
         self.p
     }
 
-    fn residuals(&self) -> Option<nalgebra_lm::DVector<f64>> {
+    fn residuals(&self) -> Option<nalgebra::DVector<f64>> {
         let [a, b, amp] = [self.p[0], self.p[1], self.p[2]];
-        Some(nalgebra_lm::DVector::from_iterator(
+        Some(nalgebra::DVector::from_iterator(
             self.profile.len(),
             self.profile
                 .iter()
@@ -262,10 +262,10 @@ impl LeastSquaresProblem<f64, Dyn, U5> for LineAndGaussian<'_> {
         ))
     }
 
-    fn jacobian(&self) -> Option<nalgebra_lm::OMatrix<f64, Dyn, U5>> {
+    fn jacobian(&self) -> Option<nalgebra::OMatrix<f64, Dyn, U5>> {
         let (amp, mu) = (self.p[2], self.p[3]);
         let sigma2 = (2.0 * self.p[4]).exp();
-        let mut j = nalgebra_lm::OMatrix::<f64, Dyn, U5>::zeros(self.profile.len());
+        let mut j = nalgebra::OMatrix::<f64, Dyn, U5>::zeros(self.profile.len());
         for (row, &(x, _)) in self.profile.iter().enumerate() {
             let g = self.gaussian(x);
             let d = x - mu;
