@@ -27,8 +27,11 @@ WANTED = ["/machine_state", "/force_estimate", "/supervisor/status"]
 async def connect(port):
     for _ in range(300):
         try:
+            # A stalled connection never answers the closing handshake: do not wait the
+            # default 10 s for it when done.
             return await websockets.connect(
-                f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None
+                f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None,
+                close_timeout=1,
             )
         except OSError:
             await asyncio.sleep(0.1)

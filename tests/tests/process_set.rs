@@ -620,8 +620,9 @@ fn run_summary(stdout: &[u8]) -> (u64, bool, std::collections::BTreeMap<String, 
 #[test]
 fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
     // Issue 16: a client that subscribes to everything and reads nothing must not cost
-    // the 1 kHz loop its deadlines. One realtime cycle without a viewer, then one with a
-    // stalled viewer, here, alone; the misses of each loop compared.
+    // the 1 kHz loop its deadlines. One realtime cycle with a stalled viewer, here, alone:
+    // each loop's misses within 1 % of its steps, or (on a machine noisier than that)
+    // within 1 % of a run's without a viewer.
     if !exc_system_tests::python_has("websockets") {
         return;
     }
@@ -637,15 +638,20 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
             .spawn()
             .unwrap()
     };
-    // One pair of runs: Err(stderr) when a run did not dig its cycle.
-    let pair = || -> Result<_, String> {
-        let baseline = run(&[]).wait_with_output().unwrap();
-        let stderr = String::from_utf8_lossy(&baseline.stderr).into_owned();
-        let (cycles, halted, without) = run_summary(&baseline.stdout);
-        if !baseline.status.success() || (cycles, halted) != (1, false) {
+    // ≈ 18,000 one-millisecond steps per loop; this machine's noise is tens of misses
+    // per run (12–98 measured for the whole set, with or without a viewer): a viewer
+    // that held the loop back would cost far more than 1 % of its steps.
+    const BUDGET: u64 = 180;
+    let dug = |out: &std::process::Output| -> Result<_, String> {
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        let (cycles, halted, misses) = run_summary(&out.stdout);
+        if !out.status.success() || (cycles, halted) != (1, false) {
             return Err(stderr);
         }
-
+        Ok((misses, stderr))
+    };
+    // The run with a stalled viewer: Err(stderr) when it did not dig its cycle.
+    let viewed = || -> Result<_, String> {
         let port = exc_system_tests::free_port();
         let viewed = run(&["--foxglove", &format!("127.0.0.1:{port}")]);
         /// The stalled viewer goes when the test does, passed or not.
@@ -664,40 +670,45 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
                 .spawn()
                 .unwrap(),
         );
-        let viewed = viewed.wait_with_output().unwrap();
-        let stderr = String::from_utf8_lossy(&viewed.stderr).into_owned();
-        let (cycles, halted, with) = run_summary(&viewed.stdout);
-        if !viewed.status.success() || (cycles, halted) != (1, false) {
-            return Err(stderr);
-        }
+        let (misses, stderr) = dug(&viewed.wait_with_output().unwrap())?;
         // The stall reached the server: the SDK's queue for the client filled.
         assert!(
             stderr.contains("outbox for client") && stderr.contains("full"),
             "the viewer never backed up: {stderr}"
         );
-        Ok((without, with))
+        Ok(misses)
     };
+    let baseline = || dug(&run(&[]).wait_with_output().unwrap()).map(|(misses, _)| misses);
     // A realtime set on this 2-core VM halts on a stale state when the VM holds its
     // processes back for over 20 ms (seen once in CI: "woke up behind" 5 → 21 states,
     // then StaleState 22.1 ms, 14 s into the run with the viewer) — the supervisor doing
-    // its job. Such a pair is measured once more; a viewer that itself halted the set
+    // its job. Such a run is measured once more; a viewer that itself halted the set
     // would halt it again.
-    let (without, with) = match pair() {
-        Ok(measured) => measured,
-        Err(stderr) if stderr.contains("halted reason=StaleState") => {
-            println!("a run halted on a stale state; the pair measured again");
-            pair().unwrap_or_else(|stderr| panic!("again: {stderr}"))
-        }
-        Err(stderr) => panic!("{stderr}"),
-    };
-    // ≈ 18,000 one-millisecond steps per loop; this machine's noise is tens of misses
-    // per run (12–98 measured for the whole set, with or without a viewer): a viewer
-    // that held the loop back would cost far more than 1 % of its steps.
-    for (process, before) in &without {
-        let after = with[process];
+    let measure =
+        |f: &dyn Fn() -> Result<std::collections::BTreeMap<String, u64>, String>| match f() {
+            Ok(measured) => measured,
+            Err(stderr) if stderr.contains("halted reason=StaleState") => {
+                println!("a run halted on a stale state; measured again");
+                f().unwrap_or_else(|stderr| panic!("again: {stderr}"))
+            }
+            Err(stderr) => panic!("{stderr}"),
+        };
+    let with = measure(&viewed);
+    for (process, after) in &with {
+        println!("{process}: {after} misses with a stalled viewer");
+    }
+    // Within the budget outright, the viewer cost the loop nothing that matters. Beyond
+    // it (a loaded machine), the same run without a viewer says what the machine's own
+    // noise is: the viewer may add at most the budget to it.
+    if with.values().all(|&after| after <= BUDGET) {
+        return;
+    }
+    let without = measure(&baseline);
+    for (process, after) in &with {
+        let before = without[process];
         println!("{process}: {before} misses without a viewer, {after} with a stalled one");
         assert!(
-            after <= before + 180,
+            *after <= before + BUDGET,
             "{process}: {before} misses without a viewer, {after} with a stalled one"
         );
     }

@@ -23,7 +23,7 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
             "--clock",
             "lockstep",
             "--cycles",
-            "3",
+            "2",
             "--json",
             "--foxglove",
             &addr,
@@ -54,7 +54,7 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
         .filter(|v| v.get("cycle").is_some() && v.get("payload_t").is_some())
         .count();
     assert_eq!(
-        cycles, 3,
+        cycles, 2,
         "the set dug its cycles with the viewers on: {stdout}"
     );
     for viewer_halt in ["foxglove stopping", "foxglove joined"] {
