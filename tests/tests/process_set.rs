@@ -539,6 +539,8 @@ fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
     // before the first), and the independent reader found 371 "gaps" on
     // /can/to_machine in a clean run; a log recorded over an existing 0644 file stayed
     // 0644. It runs in real time: here, alone, not beside the system tests' campaigns.
+    // The run is stopped with a Ctrl-C in its cut, as an operator stops one: the log of
+    // an interrupted run must be as whole as a finished one's.
     let _alone = timed();
     use std::os::unix::fs::PermissionsExt;
     let dir = tempfile::tempdir().unwrap();
@@ -552,19 +554,35 @@ fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
         "--record",
         log.to_str().unwrap(),
     ];
-    let out = exc_system_tests::exc(&args);
+    let run = Command::new(binary("exc"))
+        .args(args)
+        .current_dir(workspace())
+        .env(channels::PREFIX_ENV, unique_prefix("recorded"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Six seconds take the set through its start and its first plan into the cut (the
+    // cycle takes ≈ 18 s).
+    std::thread::sleep(Duration::from_secs(6));
+    // SAFETY: signalling a child of this test, which has not been waited for yet.
+    unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
+    let out = run.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
     // What is checked here is the log, which a halted run writes as well. A realtime set
     // on this 2-core VM halts on a stale state when the VM holds its processes back for
     // over 20 ms (seen in CI 14 s into this run; reproduced here with a second set
     // running beside it: "21.2 ms old") — the supervisor doing its job, not the log's.
-    if !out.status.success() {
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            stdout.contains("HALTED: stale_state"),
-            "{}",
+    if stdout.contains("HALTED: stale_state") {
+        println!("the run halted on a stale state; its log is checked all the same");
+    } else {
+        assert_eq!(
+            out.status.code(),
+            Some(130),
+            "interrupted by SIGINT: {}",
             exc_system_tests::failure(&args, &out)
         );
-        println!("the run halted on a stale state; its log is checked all the same");
+        assert!(stdout.contains("INTERRUPTED by SIGINT"), "{stdout}");
     }
     let mode = std::fs::metadata(&log).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o600);
