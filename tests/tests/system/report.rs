@@ -24,17 +24,8 @@ fn cycle_rows(markdown: &str) -> Vec<(f64, f64)> {
 #[test]
 fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("run.mcap");
-    let stdout = exc_ok(&[
-        "run",
-        "--clock",
-        "lockstep",
-        "--cycles",
-        "2",
-        "--json",
-        "--record",
-        log.to_str().unwrap(),
-    ]);
+    let run = crate::two_cycles();
+    let (log, stdout) = (&run.log, &run.stdout);
     let cycles: Vec<serde_json::Value> = stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -146,7 +137,7 @@ fn a_recorded_run_becomes_a_report_with_its_own_numbers() {
     }
 
     // A recorder killed mid-run leaves a cut file: the report covers what is there.
-    let bytes = std::fs::read(&log).unwrap();
+    let bytes = std::fs::read(log).unwrap();
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let cut_out = dir.path().join("cut");

@@ -124,7 +124,12 @@ fn exc_run_refuses_a_cycle_count_it_cannot_dig() {
 
 #[test]
 fn exc_run_digs_a_trench_cycle_after_cycle_and_pours_each_load_into_the_truck() {
-    let lines = exc_json(&["run", "--clock", "lockstep", "--cycles", "2", "--json"]);
+    // The run the report test reads too (recorded; the recording changes nothing here).
+    let lines: Vec<serde_json::Value> = crate::two_cycles()
+        .stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
     assert_eq!(lines.len(), 3, "{lines:?}");
     let (one, two, summary) = (&lines[0], &lines[1], &lines[2]);
     let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap();
