@@ -613,9 +613,16 @@ fn a_recorded_realtime_run_has_no_false_gaps_and_a_private_log() {
     }
 }
 
-/// The summary line of `exc run --json`: cycles dug, halted, and the deadline misses of
-/// each process.
-fn run_summary(stdout: &[u8]) -> (u64, bool, std::collections::BTreeMap<String, u64>) {
+/// The summary line of `exc run --json`: cycles dug, halted, what interrupted it, and the
+/// deadline misses of each process.
+fn run_summary(
+    stdout: &[u8],
+) -> (
+    u64,
+    bool,
+    Option<String>,
+    std::collections::BTreeMap<String, u64>,
+) {
     let text = String::from_utf8_lossy(stdout);
     let summary: serde_json::Value = text
         .lines()
@@ -631,6 +638,7 @@ fn run_summary(stdout: &[u8]) -> (u64, bool, std::collections::BTreeMap<String, 
     (
         summary["cycles"].as_u64().unwrap(),
         summary["halted"].as_bool().unwrap(),
+        summary["interrupted"].as_str().map(str::to_owned),
         misses,
     )
 }
@@ -638,14 +646,16 @@ fn run_summary(stdout: &[u8]) -> (u64, bool, std::collections::BTreeMap<String, 
 #[test]
 fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
     // Issue 16: a client that subscribes to everything and reads nothing must not cost
-    // the 1 kHz loop its deadlines. One realtime cycle with a stalled viewer, here, alone:
-    // each loop's misses within 1 % of its steps, or (on a machine noisier than that)
-    // within 1 % of a run's without a viewer.
+    // the 1 kHz loop its deadlines. The first 8 s of a realtime cycle (start, plan, cut)
+    // with a stalled viewer, here, alone, then a Ctrl-C: each loop's misses within 1 % of
+    // its steps, or (on a machine noisier than that) within 1 % of the same run's without
+    // a viewer.
     if !exc_system_tests::python_has("websockets") {
         return;
     }
     let _alone = timed();
-    let run = |extra: &[&str]| {
+    const SECONDS: u64 = 8;
+    let start = |extra: &[&str]| {
         Command::new(binary("exc"))
             .args(["run", "--cycles", "1", "--json"])
             .args(extra)
@@ -656,22 +666,30 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
             .spawn()
             .unwrap()
     };
-    // ≈ 18,000 one-millisecond steps per loop; this machine's noise is tens of misses
-    // per run (12–98 measured for the whole set, with or without a viewer): a viewer
-    // that held the loop back would cost far more than 1 % of its steps.
-    const BUDGET: u64 = 180;
-    let dug = |out: &std::process::Output| -> Result<_, String> {
+    let stop = |run: std::process::Child| {
+        std::thread::sleep(Duration::from_secs(SECONDS));
+        // SAFETY: signalling a child of this test, which has not been waited for yet.
+        unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
+        run.wait_with_output().unwrap()
+    };
+    // ≈ 8,000 one-millisecond steps per loop; this machine's noise is a few misses per
+    // loop in 8 s (0–2 measured with a stalled viewer; 12–98 for the whole set over a
+    // whole 18 s cycle, with or without one): a viewer that held the loop back would cost
+    // far more than 1 % of its steps.
+    const BUDGET: u64 = SECONDS * 10;
+    // Err(stderr) when a run did not go on until the Ctrl-C.
+    let ran = |out: &std::process::Output| -> Result<_, String> {
         let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-        let (cycles, halted, misses) = run_summary(&out.stdout);
-        if !out.status.success() || (cycles, halted) != (1, false) {
+        let (_, halted, interrupted, misses) = run_summary(&out.stdout);
+        if out.status.code() != Some(130) || halted || interrupted.as_deref() != Some("SIGINT") {
             return Err(stderr);
         }
         Ok((misses, stderr))
     };
-    // The run with a stalled viewer: Err(stderr) when it did not dig its cycle.
+    // The run with a stalled viewer: Err(stderr) when it did not go on until the Ctrl-C.
     let viewed = || -> Result<_, String> {
         let port = exc_system_tests::free_port();
-        let viewed = run(&["--foxglove", &format!("127.0.0.1:{port}")]);
+        let viewed = start(&["--foxglove", &format!("127.0.0.1:{port}")]);
         /// The stalled viewer goes when the test does, passed or not.
         struct Stalled(std::process::Child);
         impl Drop for Stalled {
@@ -688,7 +706,7 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
                 .spawn()
                 .unwrap(),
         );
-        let (misses, stderr) = dug(&viewed.wait_with_output().unwrap())?;
+        let (misses, stderr) = ran(&stop(viewed))?;
         // The stall reached the server: the SDK's queue for the client filled.
         assert!(
             stderr.contains("outbox for client") && stderr.contains("full"),
@@ -696,7 +714,7 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
         );
         Ok(misses)
     };
-    let baseline = || dug(&run(&[]).wait_with_output().unwrap()).map(|(misses, _)| misses);
+    let baseline = || ran(&stop(start(&[]))).map(|(misses, _)| misses);
     // A realtime set on this 2-core VM halts on a stale state when the VM holds its
     // processes back for over 20 ms (seen once in CI: "woke up behind" 5 → 21 states,
     // then StaleState 22.1 ms, 14 s into the run with the viewer) — the supervisor doing
