@@ -130,6 +130,15 @@ fn buried_pipe_modulation_removes_most_overloads() {
         nominal.report.lift_s > 0.1,
         "the nominal cut lifts the base on the pipe"
     );
+    // The force is past a limit for part of a lift's episode: the rest is the base
+    // falling back.
+    let r = &nominal.report;
+    assert!(
+        r.longest_over_limit_s > 0.0 && r.longest_over_limit_s <= r.longest_overload_s,
+        "over the limit {} s, longest episode {} s",
+        r.longest_over_limit_s,
+        r.longest_overload_s
+    );
     assert!(modulated.report.overload_s < nominal.report.overload_s);
     // The modulated one at most briefly: 17 ms at a pitch of 10 µrad against nominal's
     // 1.05 s and 0.031 rad at this commit (it was 0 before the fill was followed: the cut

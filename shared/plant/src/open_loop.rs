@@ -54,6 +54,12 @@ pub struct CycleReport {
     /// The longest single overload episode (any kind), s: how long the machine stayed
     /// past a limit before the force came back under it.
     pub longest_overload_s: f64,
+    /// The longest stretch with the true load past a limit (tipping moment over the
+    /// base's holding moment, horizontal force over track friction, or a cylinder stalled
+    /// at relief), s: how long the force took to come back under the machine's limit.
+    /// Shorter than `longest_overload_s` after a lift, whose episode lasts until the base
+    /// is back on the ground (how far it tipped is `peak_pitch_rad`).
+    pub longest_over_limit_s: f64,
     /// The largest base-lift utilisation (tipping moment over holding moment; 1 = the
     /// base lifts), over the cycle.
     pub peak_lift_ratio: f64,
@@ -183,6 +189,9 @@ pub struct CycleMeter {
     /// Payload (kg) and time (s) at the weighing.
     weighing: Weighing<(f64, f64)>,
     dig_start_s: Option<f64>,
+    /// The true load's current stretch past a limit, s, and the time of the last step.
+    over_limit_s: f64,
+    last_time_s: f64,
 }
 
 impl CycleMeter {
@@ -198,6 +207,8 @@ impl CycleMeter {
             report: CycleReport::default(),
             weighing: Weighing::new(),
             dig_start_s: None,
+            over_limit_s: 0.0,
+            last_time_s: sim.plant().truth().time_s,
         }
     }
 
@@ -219,6 +230,17 @@ impl CycleMeter {
         report.max_depth_m = report.max_depth_m.max(depth);
         report.peak_lift_ratio = report.peak_lift_ratio.max(truth.lift_ratio);
         report.peak_pitch_rad = report.peak_pitch_rad.max(truth.base_pitch_rad.abs());
+        let over_limit = truth.lift_ratio >= 1.0
+            || truth.drag_ratio >= 1.0
+            || truth.arm.stalled.iter().any(|s| *s);
+        let dt_s = truth.time_s - self.last_time_s;
+        self.last_time_s = truth.time_s;
+        self.over_limit_s = if over_limit {
+            self.over_limit_s + dt_s
+        } else {
+            0.0
+        };
+        report.longest_over_limit_s = report.longest_over_limit_s.max(self.over_limit_s);
         let height = truth.tip.y - sim.plant().terrain().height_at_m(truth.tip.x);
         self.weighing.sample(truth.cut_depth_m > 0.0, height, || {
             (truth.bucket_soil_kg, truth.time_s)

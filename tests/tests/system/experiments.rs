@@ -126,6 +126,7 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
                 "in_band",
                 "approach_s",
                 "longest_overload_s",
+                "longest_over_limit_s",
             ]) {
                 assert!(run.get(*key).is_some(), "{key} missing: {run}");
             }

@@ -702,9 +702,12 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
             .iter()
             .filter_map(|&i| ok(&by_case[i], mode))
             .collect();
+        // The line's clock is the true force's: from crossing a limit to back under it.
+        // A lift's episode lasts until the base is down again; that is reported beside
+        // it, and how far the base tipped is the line's "no tipping".
         let quick = results
             .iter()
-            .filter(|r| r.report.longest_overload_s <= STRIKE_S)
+            .filter(|r| r.report.longest_over_limit_s <= STRIKE_S)
             .count();
         let tipped = results.iter().filter(|r| r.report.lift_events > 0).count();
         let filled = results
@@ -712,6 +715,10 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
             .filter(|r| r.report.fill_ratio >= 1.0)
             .count();
         let longest = results
+            .iter()
+            .map(|r| r.report.longest_over_limit_s)
+            .fold(0.0, f64::max);
+        let longest_episode = results
             .iter()
             .map(|r| r.report.longest_overload_s)
             .fold(0.0, f64::max);
@@ -730,10 +737,11 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
                 && tipped == 0
                 && filled == results.len(),
             figures: format!(
-                "{} struck cases (nominal overloaded): back under the limits within {:.0} ms in {quick}, longest {:.0} ms; the base lifted in {tipped} (largest pitch {:.2}°); filled ≥ 100 % in {filled}",
+                "{} struck cases (nominal overloaded): the true load back under the limits within {:.0} ms in {quick}, longest {:.0} ms (longest episode until the base is down again {:.0} ms); the base lifted in {tipped} (largest pitch {:.2}°); filled ≥ 100 % in {filled}",
                 struck.len(),
                 STRIKE_S * 1e3,
                 longest * 1e3,
+                longest_episode * 1e3,
                 pitch.to_degrees()
             ),
         });

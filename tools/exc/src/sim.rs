@@ -389,5 +389,6 @@ pub fn cycle_json(
     // Past json!'s recursion limit: added on its own.
     value["force_bias_n"] = json!(result.force_bias_n);
     value["swept_fill_ratio"] = json!(result.swept_fill_ratio);
+    value["longest_over_limit_s"] = json!(r.longest_over_limit_s);
     value
 }
