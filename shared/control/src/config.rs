@@ -62,6 +62,12 @@ pub struct ReflexConfig {
     pub restore_speed_m_s: f64,
     /// Track–ground friction coefficient the drag utilisation is estimated with, (0, 2].
     pub track_friction: f64,
+    /// While a retraction is under way, its direction is chosen again every step in
+    /// which the estimated force pushes the bucket into the working surface at more than
+    /// this angle from the surface (a bucket hooked under a pipe, which its upward
+    /// retraction drives into the pipe); otherwise it keeps the direction chosen at the
+    /// onset. Degrees, [0, 90] (90: never).
+    pub reaim_below_deg: f64,
 }
 
 /// How the plan's clock follows the machine.
@@ -419,6 +425,7 @@ impl ControlConfig {
         within("onset_step_m", r.onset_step_m, 0.0, 0.5, false)?;
         within("restore_speed_m_s", r.restore_speed_m_s, 0.0, 5.0, false)?;
         within("track_friction", r.track_friction, 0.0, 2.0, true)?;
+        within("reaim_below_deg", r.reaim_below_deg, 0.0, 90.0, false)?;
         Ok(())
     }
 }
@@ -497,6 +504,11 @@ mod tests {
             ("trigger = ", "trigger = 0.0 #", "reflex.trigger"),
             ("release = ", "release = 1.9 #", "reflex.release"),
             ("lead_s = ", "lead_s = -1 #", "reflex.lead_s"),
+            (
+                "reaim_below_deg = ",
+                "reaim_below_deg = 91 #",
+                "reflex.reaim_below_deg",
+            ),
             ("rate_m_s = ", "rate_m_s = -1 #", "fill.rate_m_s"),
             ("max_offset_m = ", "max_offset_m = 3 #", "fill.max_offset_m"),
             ("target_ratio = ", "target_ratio = 0 #", "fill.target_ratio"),

@@ -194,6 +194,8 @@ pub struct Controller {
     dynamics: ArmDynamics,
     machine_limits: MachineLimits,
     reflex: StrikeReflex,
+    /// `reflex.reaim_below_deg`.
+    reaim_below_deg: f64,
     /// Where each plan's pattern comes from.
     patterns: Patterns,
     /// The fill followed (none without the medium's density or with the fill off).
@@ -382,6 +384,7 @@ impl Controller {
                 config.reflex.track_friction,
             ),
             reflex: StrikeReflex::new(config.reflex),
+            reaim_below_deg: config.reflex.reaim_below_deg,
             patterns,
             fill: match medium.bank_density_kg_per_m3 {
                 Some(density) => fill_follow(&config.modulation.fill, params, density)?,
@@ -728,12 +731,18 @@ impl Controller {
         // The retraction's direction is chosen at its onset: away from what was struck
         // (along the estimated force on the bucket) and off the working surface (along
         // its normal), halfway between — straight up would pull a bucket hooked under a
-        // pipe against it and tip the machine (measured: lift ratio 1.3).
+        // pipe against it and tip the machine (measured: lift ratio 1.3). It is chosen
+        // again while the force points steeply down: the retraction has slid the bucket
+        // under what it struck.
         let advance = reflex.offset_m - plan.reflex_offset_m;
         if advance > 0.0 {
-            if !plan.reflex_retracting {
-                let n = Vector2::new(-plan.terrain_slope_rad.sin(), plan.terrain_slope_rad.cos());
-                let f = Vector2::new(w[0], w[1]);
+            let n = Vector2::new(-plan.terrain_slope_rad.sin(), plan.terrain_slope_rad.cos());
+            let f = Vector2::new(w[0], w[1]);
+            // How steeply the force pushes the bucket into the working surface.
+            let tangent = Vector2::new(n.y, -n.x);
+            let below_deg = (-f.dot(&n)).atan2(f.dot(&tangent).abs()).to_degrees();
+            let hooked = below_deg > self.reaim_below_deg;
+            if !plan.reflex_retracting || hooked {
                 let away = if f.norm() > 1.0 { f / f.norm() } else { n };
                 let d = n + away;
                 plan.reflex_dir = if d.norm() > 1e-6 { d / d.norm() } else { n };
@@ -1442,6 +1451,55 @@ pub(crate) mod tests {
         let fill = &shipped().modulation.fill;
         assert!(fill_follow(fill, &params(), f64::NAN).is_err());
         assert!(fill_follow(fill, &params(), 50.0).is_err());
+    }
+
+    #[test]
+    fn a_retraction_that_slides_under_what_it_struck_turns_off_the_normal() {
+        // 0.4 s pushed straight back (a strike: the reflex retracts up and away), then
+        // 0.4 s pushed steeply down, as under a pipe: the retraction turns sideways
+        // instead of driving the bucket up into it. `reaim_below_deg = 90` keeps the
+        // onset's direction.
+        let model = ExcavatorModel::new(&params()).unwrap();
+        let theta = Vector3::new(0.35, -1.4, -0.5);
+        let torque = |fx: f64, fz: f64| -> [f64; 3] {
+            model
+                .kinematics
+                .tip_wrench_to_joint_torque(&theta, &Vector3::new(fx, fz, 0.0))
+                .into()
+        };
+        let run = |reaim_below_deg: f64| {
+            let mut config = shipped();
+            config.reflex.reaim_below_deg = reaim_below_deg;
+            let (mut c, plan) = controller_with(ControlMode::Modulated, &config);
+            c.set_plan(&plan).unwrap();
+            let mut tips = Vec::new();
+            for k in 0..800 {
+                let load = if k < 400 {
+                    torque(250e3, 0.0)
+                } else {
+                    torque(40e3, -150e3)
+                };
+                let out = c.step(&state_at_rest(k, load));
+                if k == 399 || k == 799 {
+                    assert!(out.reflex.active, "retracting at step {k}: {out:?}");
+                    tips.push(out.command.tip_ref);
+                }
+            }
+            (tips[0], tips[1])
+        };
+        let (kept_onset, kept_end) = run(90.0);
+        let (turned_onset, turned_end) = run(45.0);
+        assert_eq!(
+            kept_onset, turned_onset,
+            "the same until the force turns down"
+        );
+        let rise = |a: &TipPose, b: &TipPose| b.z_m - a.z_m;
+        let kept = rise(&kept_onset, &kept_end);
+        let turned = rise(&turned_onset, &turned_end);
+        assert!(
+            kept - turned > 0.05,
+            "rise under the pipe: onset's direction {kept} m, turned {turned} m"
+        );
     }
 
     #[test]

@@ -266,6 +266,7 @@ mod tests {
             restore_speed_m_s: 0.0,
             onset_step_m: 0.0,
             track_friction: 0.55,
+            reaim_below_deg: 90.0,
         }
     }
 
