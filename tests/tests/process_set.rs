@@ -646,15 +646,19 @@ fn run_summary(
 #[test]
 fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
     // Issue 16: a client that subscribes to everything and reads nothing must not cost
-    // the 1 kHz loop its deadlines. The first 8 s of a realtime cycle (start, plan, cut)
-    // with a stalled viewer, here, alone, then a Ctrl-C: each loop's misses within 1 % of
-    // its steps, or (on a machine noisier than that) within 1 % of the same run's without
-    // a viewer.
+    // the 1 kHz loop its deadlines. A realtime cycle with a stalled viewer, here, alone,
+    // until the server's queue for the viewer is full and 4 s more (start, plan, cut),
+    // then a Ctrl-C: each loop's misses within 1 % of its steps, or (on a machine noisier
+    // than that) within 1 % of the same length of run's without a viewer.
     if !exc_system_tests::python_has("websockets") {
         return;
     }
     let _alone = timed();
-    const SECONDS: u64 = 8;
+    // After the stall has reached the server, this long more; the kernel's socket buffers
+    // take seconds of the live view before the server's queue for the client fills (7.5 s
+    // were not enough on a slow CI run), so the window starts there.
+    const SECONDS: f64 = 4.0;
+    const BACKED_UP: Duration = Duration::from_secs(60);
     let start = |extra: &[&str]| {
         Command::new(binary("exc"))
             .args(["run", "--cycles", "1", "--json"])
@@ -666,17 +670,48 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
             .spawn()
             .unwrap()
     };
-    let stop = |run: std::process::Child| {
-        std::thread::sleep(Duration::from_secs(SECONDS));
+    // Runs until `ready` says so (at once without it), SECONDS more and at least
+    // `at_least` in all, then a Ctrl-C: the run's output and how long it ran.
+    let stop = |mut run: std::process::Child,
+                ready: Option<&dyn Fn(&str) -> bool>,
+                at_least: Duration|
+     -> (std::process::Output, Duration) {
+        use std::io::BufRead;
+        let started = Instant::now();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let reader = {
+            let (log, stderr) = (log.clone(), run.stderr.take().unwrap());
+            std::thread::spawn(move || {
+                for line in std::io::BufReader::new(stderr)
+                    .lines()
+                    .map_while(Result::ok)
+                {
+                    let mut log = log.lock().unwrap();
+                    log.push_str(&line);
+                    log.push('\n');
+                }
+            })
+        };
+        if let Some(ready) = ready {
+            while !ready(&log.lock().unwrap()) && started.elapsed() < BACKED_UP {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+        std::thread::sleep(Duration::from_secs_f64(SECONDS));
+        std::thread::sleep(at_least.saturating_sub(started.elapsed()));
         // SAFETY: signalling a child of this test, which has not been waited for yet.
         unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
-        run.wait_with_output().unwrap()
+        let mut out = run.wait_with_output().unwrap();
+        let ran_for = started.elapsed();
+        reader.join().unwrap();
+        out.stderr = std::mem::take(&mut *log.lock().unwrap()).into_bytes();
+        (out, ran_for)
     };
-    // ≈ 8,000 one-millisecond steps per loop; this machine's noise is a few misses per
-    // loop in 8 s (0–2 measured with a stalled viewer; 12–98 for the whole set over a
-    // whole 18 s cycle, with or without one): a viewer that held the loop back would cost
-    // far more than 1 % of its steps.
-    const BUDGET: u64 = SECONDS * 10;
+    // 1 % of the one-millisecond steps of a run that long; this machine's noise is a few
+    // misses per loop in 8 s (0–2 measured with a stalled viewer; 12–98 for the whole set
+    // over a whole 18 s cycle, with or without one): a viewer that held the loop back
+    // would cost far more than 1 % of its steps.
+    let budget = |ran_for: Duration| (ran_for.as_secs_f64() * 10.0).ceil() as u64;
     // Err(stderr) when a run did not go on until the Ctrl-C.
     let ran = |out: &std::process::Output| -> Result<_, String> {
         let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -686,6 +721,7 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
         }
         Ok((misses, stderr))
     };
+    let backed_up = |log: &str| log.contains("outbox for client") && log.contains("full");
     // The run with a stalled viewer: Err(stderr) when it did not go on until the Ctrl-C.
     let viewed = || -> Result<_, String> {
         let port = exc_system_tests::free_port();
@@ -706,45 +742,50 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
                 .spawn()
                 .unwrap(),
         );
-        let (misses, stderr) = ran(&stop(viewed))?;
+        let (out, ran_for) = stop(viewed, Some(&backed_up), Duration::ZERO);
+        let (misses, stderr) = ran(&out)?;
         // The stall reached the server: the SDK's queue for the client filled.
-        assert!(
-            stderr.contains("outbox for client") && stderr.contains("full"),
-            "the viewer never backed up: {stderr}"
-        );
-        Ok(misses)
+        assert!(backed_up(&stderr), "the viewer never backed up: {stderr}");
+        Ok((misses, ran_for))
     };
-    let baseline = || ran(&stop(start(&[]))).map(|(misses, _)| misses);
+    // The same run without a viewer, as long as the viewed one.
+    let baseline = |ran_for: Duration| {
+        let (out, ran_for) = stop(start(&[]), None, ran_for);
+        ran(&out).map(|(misses, _)| (misses, ran_for))
+    };
     // A realtime set on this 2-core VM halts on a stale state when the VM holds its
     // processes back for over 20 ms (seen once in CI: "woke up behind" 5 → 21 states,
     // then StaleState 22.1 ms, 14 s into the run with the viewer) — the supervisor doing
     // its job. Such a run is measured once more; a viewer that itself halted the set
     // would halt it again.
-    let measure =
-        |f: &dyn Fn() -> Result<std::collections::BTreeMap<String, u64>, String>| match f() {
-            Ok(measured) => measured,
-            Err(stderr) if stderr.contains("halted reason=StaleState") => {
-                println!("a run halted on a stale state; measured again");
-                f().unwrap_or_else(|stderr| panic!("again: {stderr}"))
-            }
-            Err(stderr) => panic!("{stderr}"),
-        };
-    let with = measure(&viewed);
+    type Measured = (std::collections::BTreeMap<String, u64>, Duration);
+    let measure = |f: &dyn Fn() -> Result<Measured, String>| match f() {
+        Ok(measured) => measured,
+        Err(stderr) if stderr.contains("halted reason=StaleState") => {
+            println!("a run halted on a stale state; measured again");
+            f().unwrap_or_else(|stderr| panic!("again: {stderr}"))
+        }
+        Err(stderr) => panic!("{stderr}"),
+    };
+    let (with, ran_for) = measure(&viewed);
+    let allowed = budget(ran_for);
     for (process, after) in &with {
-        println!("{process}: {after} misses with a stalled viewer");
+        println!(
+            "{process}: {after} misses with a stalled viewer in {ran_for:?} (budget {allowed})"
+        );
     }
     // Within the budget outright, the viewer cost the loop nothing that matters. Beyond
     // it (a loaded machine), the same run without a viewer says what the machine's own
     // noise is: the viewer may add at most the budget to it.
-    if with.values().all(|&after| after <= BUDGET) {
+    if with.values().all(|&after| after <= allowed) {
         return;
     }
-    let without = measure(&baseline);
+    let (without, _) = measure(&|| baseline(ran_for));
     for (process, after) in &with {
         let before = without[process];
         println!("{process}: {before} misses without a viewer, {after} with a stalled one");
         assert!(
-            *after <= before + BUDGET,
+            *after <= before + allowed,
             "{process}: {before} misses without a viewer, {after} with a stalled one"
         );
     }
