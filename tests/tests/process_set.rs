@@ -781,7 +781,8 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
         return;
     }
     let (without, _) = measure(&|| baseline(ran_for));
-    for (process, after) in &with {
+    // The live view's own process has no counterpart without a viewer.
+    for (process, after) in with.iter().filter(|(p, _)| p.as_str() != "foxglove") {
         let before = without[process];
         println!("{process}: {before} misses without a viewer, {after} with a stalled one");
         assert!(
