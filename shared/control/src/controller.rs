@@ -738,10 +738,13 @@ impl Controller {
         if advance > 0.0 {
             let n = Vector2::new(-plan.terrain_slope_rad.sin(), plan.terrain_slope_rad.cos());
             let f = Vector2::new(w[0], w[1]);
-            // How steeply the force pushes the bucket into the working surface.
-            let tangent = Vector2::new(n.y, -n.x);
-            let below_deg = (-f.dot(&n)).atan2(f.dot(&tangent).abs()).to_degrees();
-            let hooked = below_deg > self.reaim_below_deg;
+            // How steeply the force pushes the bucket into the working surface (90: the
+            // shipped "never", no need to ask).
+            let hooked = self.reaim_below_deg < 90.0 && {
+                let tangent = Vector2::new(n.y, -n.x);
+                let below_deg = (-f.dot(&n)).atan2(f.dot(&tangent).abs()).to_degrees();
+                below_deg > self.reaim_below_deg
+            };
             if !plan.reflex_retracting || hooked {
                 let away = if f.norm() > 1.0 { f / f.norm() } else { n };
                 let d = n + away;
