@@ -767,27 +767,40 @@ fn a_stalled_foxglove_viewer_does_not_slow_the_loop() {
         }
         Err(stderr) => panic!("{stderr}"),
     };
-    let (with, ran_for) = measure(&viewed);
-    let allowed = budget(ran_for);
-    for (process, after) in &with {
-        println!(
-            "{process}: {after} misses with a stalled viewer in {ran_for:?} (budget {allowed})"
-        );
-    }
     // Within the budget outright, the viewer cost the loop nothing that matters. Beyond
     // it (a loaded machine), the same run without a viewer says what the machine's own
-    // noise is: the viewer may add at most the budget to it.
-    if with.values().all(|&after| after <= allowed) {
-        return;
+    // noise is: the viewer may add at most the budget to it. This VM's noise comes in
+    // bursts (inside this binary one pair missed 317 steps with the viewer and 48 without,
+    // where the same viewed run alone missed 0–2), so a pair that disagrees is measured
+    // once more: a viewer that held the loop back would do it in both pairs.
+    let mut excess = Vec::new();
+    for attempt in 1..=2 {
+        let (with, ran_for) = measure(&viewed);
+        let allowed = budget(ran_for);
+        for (process, after) in &with {
+            println!(
+                "{process}: {after} misses with a stalled viewer in {ran_for:?} (budget {allowed})"
+            );
+        }
+        if with.values().all(|&after| after <= allowed) {
+            return;
+        }
+        let (without, _) = measure(&|| baseline(ran_for));
+        // The live view's own process has no counterpart without a viewer.
+        excess.clear();
+        for (process, &after) in with.iter().filter(|(p, _)| p.as_str() != "foxglove") {
+            let before = without[process];
+            println!("{process}: {before} misses without a viewer, {after} with a stalled one");
+            if after > before + allowed {
+                excess.push(format!(
+                    "{process}: {before} misses without a viewer, {after} with a stalled one \
+                     (budget {allowed}, pair {attempt})"
+                ));
+            }
+        }
+        if excess.is_empty() {
+            return;
+        }
     }
-    let (without, _) = measure(&|| baseline(ran_for));
-    // The live view's own process has no counterpart without a viewer.
-    for (process, after) in with.iter().filter(|(p, _)| p.as_str() != "foxglove") {
-        let before = without[process];
-        println!("{process}: {before} misses without a viewer, {after} with a stalled one");
-        assert!(
-            *after <= before + allowed,
-            "{process}: {before} misses without a viewer, {after} with a stalled one"
-        );
-    }
+    panic!("{}", excess.join("\n"));
 }
