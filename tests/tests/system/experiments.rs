@@ -163,13 +163,46 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
     }
     // Case 2 of the campaign from 41 is case 0 of the campaign from 43: same draw, same
     // world, same cycle.
-    let again = campaign("1", "43", &["--reachability"]);
+    // Recorded: the same figures, and each mode's cycle in a log of its own.
+    let logs = dir.path().join("logs");
+    let again = campaign(
+        "1",
+        "43",
+        &["--reachability", "--record", logs.to_str().unwrap()],
+    );
     let (a, b) = (&cases[2], &again["cases"][0]);
     assert_eq!(a["params"], b["params"]);
     for mode in ["nominal", "modulated"] {
         assert_eq!(a["runs"][mode]["payload_t"], b["runs"][mode]["payload_t"]);
         assert_eq!(a["runs"][mode]["overload_s"], b["runs"][mode]["overload_s"]);
     }
+    for mode in ["nominal", "modulated-adaptive"] {
+        let log = logs.join(format!("seed-43-{mode}.mcap"));
+        assert!(std::fs::metadata(&log).unwrap().len() > 0, "{log:?}");
+    }
+    let (mut estimates, mut truths, mut followed) = (0, 0, false);
+    let bytes = std::fs::read(logs.join("seed-43-modulated.mcap")).unwrap();
+    let log = exc_record::visit_log(&bytes, |topic, _, data| match topic {
+        "/force_estimate" => {
+            estimates += 1;
+            // Every 100th estimate read: the pattern it followed is there.
+            if estimates % 100 == 0 && !followed {
+                let json: serde_json::Value = serde_json::from_slice(data).unwrap();
+                followed = json["pattern_force_n"].as_f64().unwrap() > 0.0;
+            }
+        }
+        "/sim/ground_truth" => truths += 1,
+        _ => {}
+    })
+    .unwrap();
+    assert_eq!(log.truncated, None);
+    let recorder = &log.metadata["exc.recorder"];
+    assert_eq!(recorder["campaign_seed"], "43");
+    assert_eq!(recorder["mode"], "modulated");
+    // Every step of the cycle: its estimate beside its truth, the pattern it followed.
+    assert_eq!(estimates, truths);
+    assert!(estimates > 3000, "{estimates}");
+    assert!(followed);
     // `--reachability` (case 43 has no obstacle): the nominal cut at the plan's depth is
     // one of those it digs, so the best clean fill is at least its fill when it is clean,
     // and the reach lines say the ceiling per medium.
@@ -213,6 +246,11 @@ fn bad_flags_are_refused_naming_them() {
             "--seeds",
         ),
         (vec!["experiments", "--out", "/tmp/x"], "--campaign"),
+        (vec!["experiments", "--record", "/tmp/x"], "--campaign"),
+        (
+            vec!["experiments", "--campaign", "21", "--record", "/tmp/x"],
+            "at most 20 cases",
+        ),
     ] {
         exc_refused(&args, needle);
     }

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context;
 use serde::Serialize;
 use serde_json::json;
 
@@ -41,7 +42,13 @@ pub struct CampaignArgs<'a> {
     pub reachability: bool,
     /// The slice to run, (I, K): the cases n with n mod K = I − 1.
     pub shard: (u64, u64),
+    /// Log every case's cycle in every mode here, as `exc sim --record` does
+    /// (`seed-S-MODE.mcap`).
+    pub record: Option<&'a Path>,
 }
+
+/// The most cases `--record` logs in one run: each cycle's log is ≈ 8 MB.
+pub const MAX_RECORDED_CASES: usize = 20;
 
 /// The plan depth shifts (m, positive: deeper) of `--reachability`, besides the plan's own.
 pub const REACH_SHIFTS_M: [f64; 4] = [-0.3, -0.15, 0.15, 0.3];
@@ -119,6 +126,20 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         .iter()
         .map(|n| campaign.case(args.first_seed + n))
         .collect();
+    if let Some(dir) = args.record {
+        if cases.len() > MAX_RECORDED_CASES {
+            return Err(input(format!(
+                "--record {}: {} cases × {} modes would be {} logs of ≈ 8 MB; record at most \
+                 {MAX_RECORDED_CASES} cases (--campaign N --first-seed S picks them)",
+                dir.display(),
+                cases.len(),
+                MODES.len(),
+                cases.len() * MODES.len()
+            )));
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| input(format!("--record {}: {e}", dir.display())))?;
+    }
     // Every setup is built (and so checked) before anything runs.
     let mut setups = Vec::with_capacity(cases.len());
     for case in &cases {
@@ -133,18 +154,33 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let started = std::time::Instant::now();
-    let runs: Vec<Run> = crate::parallel::map(&jobs, |&(case, mode)| {
+    let runs = crate::parallel::map(&jobs, |&(case, mode)| -> anyhow::Result<Run> {
         let t0 = std::time::Instant::now();
-        let result = run(&setups[case], mode);
+        let result = match args.record {
+            None => run(&setups[case], mode),
+            Some(dir) => {
+                let path = dir.join(format!("seed-{}-{}.mcap", cases[case].seed, mode.name()));
+                run_recorded(&setups[case], mode, &path, &cases[case])
+                    .with_context(|| format!("recording {}", path.display()))?
+            }
+        };
         bar.inc(1);
         bar.set_message(format!("{} {}", cases[case].family.name(), mode.name()));
-        Run {
+        Ok(Run {
             case,
             mode,
             result,
             wall_ms: t0.elapsed().as_secs_f64() * 1e3,
-        }
+        })
     });
+    let runs: Vec<Run> = runs.into_iter().collect::<anyhow::Result<_>>()?;
+    if let Some(dir) = args.record {
+        eprintln!(
+            "recorded {} cycles in {} (seed-S-MODE.mcap)",
+            runs.len(),
+            dir.display()
+        );
+    }
     bar.finish_and_clear();
     let reachable = if args.reachability {
         Some(reachability(args, &campaign, &cases, &runs)?)
@@ -417,11 +453,46 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]
 }
 
 fn run(setup: &CycleSetup, mode: Mode) -> Result<CycleResult, String> {
-    match run_cycle(setup, mode, false, |_| {}) {
+    outcome(run_cycle(setup, mode, false, |_| {}))
+}
+
+fn outcome(result: Result<CycleResult, HeadlessError>) -> Result<CycleResult, String> {
+    match result {
         Ok(r) => Ok(r),
         Err(e @ (HeadlessError::NoPlan(_) | HeadlessError::Plant(_))) => Err(e.to_string()),
         Err(e) => Err(format!("setup: {e}")),
     }
+}
+
+/// [`run`], every step logged at `path` as `exc sim --record` logs it but for the LiDAR's
+/// scans (the plan is made from the first, before the cycle; they would be a third of the
+/// log). Err: the log could not be written; the cycle's own outcome is inside.
+fn run_recorded(
+    setup: &CycleSetup,
+    mode: Mode,
+    path: &Path,
+    case: &Case,
+) -> anyhow::Result<Result<CycleResult, String>> {
+    let seed = case.seed.to_string();
+    let mut log = crate::sim::create_log(
+        path,
+        setup,
+        mode,
+        &[("campaign_seed", &seed), ("family", case.family.name())],
+    )?;
+    let mut log_error = None;
+    let result = run_cycle(setup, mode, false, |view| {
+        if log_error.is_none()
+            && let Err(e) = crate::sim::record_step(&mut log, view)
+        {
+            log_error = Some(e);
+        }
+    });
+    if let Some(e) = log_error {
+        return Err(e.into());
+    }
+    log.finish(&[])?;
+    Ok(outcome(result))
 }
 
 /// The three modes' runs of each case, in case order.

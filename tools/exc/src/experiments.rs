@@ -65,6 +65,12 @@ pub struct Args {
     /// cases together are the campaign's.
     #[arg(long, value_name = "I/K", requires = "campaign", value_parser = parse_shard)]
     shard: Option<(u64, u64)>,
+    /// With `--campaign`: log each case's cycle in each mode into this directory, as
+    /// `exc sim --record` does but without the LiDAR's scans (`seed-S-MODE.mcap`, ≈ 8 MB
+    /// each; at most 20 cases), for `exc report`, `exc export` or Foxglove. The figures
+    /// are those of the same campaign unrecorded.
+    #[arg(long, value_name = "DIR", requires = "campaign")]
+    record: Option<PathBuf>,
 }
 
 /// `I/K` with 1 ≤ I ≤ K ≤ 100000.
@@ -170,6 +176,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             json: args.json,
             reachability: args.reachability,
             shard: args.shard.unwrap_or((1, 1)),
+            record: args.record.as_deref(),
         });
     }
     if args.seeds == 0 || args.seeds > 1000 {

@@ -112,24 +112,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     let mode = args.mode;
 
     let mut log = match &args.record {
-        Some(path) => Some(McapLog::create(
-            path,
-            &[
-                ("machine", "sim"),
-                ("scenario", scenario.name.as_str()),
-                ("mode", mode.name()),
-                ("clock", "headless"),
-                ("pattern", &setup.pattern_path.display().to_string()),
-                (
-                    "planner",
-                    if setup.learned.is_some() {
-                        "learned"
-                    } else {
-                        "taught"
-                    },
-                ),
-            ],
-        )?),
+        Some(path) => Some(create_log(path, &setup, mode, &[])?),
         None => None,
     };
     let mut log_error = None;
@@ -206,10 +189,36 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A headless cycle's log at `path`, its metadata naming the machine, scenario, mode,
+/// clock, pattern and planner, then `extra`.
+pub fn create_log(
+    path: &std::path::Path,
+    setup: &CycleSetup,
+    mode: CycleMode,
+    extra: &[(&str, &str)],
+) -> Result<McapLog<std::io::BufWriter<std::fs::File>>, exc_record::LogError> {
+    let pattern = setup.pattern_path.display().to_string();
+    let planner = if setup.learned.is_some() {
+        "learned"
+    } else {
+        "taught"
+    };
+    let mut metadata = vec![
+        ("machine", "sim"),
+        ("scenario", setup.sim.scenario.name.as_str()),
+        ("mode", mode.name()),
+        ("clock", "headless"),
+        ("pattern", pattern.as_str()),
+        ("planner", planner),
+    ];
+    metadata.extend_from_slice(extra);
+    McapLog::create(path, &metadata)
+}
+
 /// One step as the process set's recorder would log it: the sim's CAN frames and ground
 /// truth, the decoded state, the controller's command and estimate, the actuator frames
 /// and the supervisor's status, stamped with machine time.
-fn record_step(
+pub fn record_step(
     log: &mut McapLog<std::io::BufWriter<std::fs::File>>,
     view: &StepView<'_>,
 ) -> Result<(), exc_record::LogError> {
