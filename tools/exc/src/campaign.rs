@@ -173,6 +173,7 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
             wall_ms: t0.elapsed().as_secs_f64() * 1e3,
         })
     });
+    bar.finish_and_clear();
     let runs: Vec<Run> = runs.into_iter().collect::<anyhow::Result<_>>()?;
     if let Some(dir) = args.record {
         eprintln!(
@@ -181,7 +182,6 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
             dir.display()
         );
     }
-    bar.finish_and_clear();
     let reachable = if args.reachability {
         Some(reachability(args, &campaign, &cases, &runs)?)
     } else {
