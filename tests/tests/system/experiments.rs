@@ -251,6 +251,10 @@ fn bad_flags_are_refused_naming_them() {
             vec!["experiments", "--campaign", "21", "--record", "/tmp/x"],
             "at most 20 cases",
         ),
+        (
+            vec!["experiments", "--campaign", "1", "--record", "Cargo.toml"],
+            "not a directory",
+        ),
     ] {
         exc_refused(&args, needle);
     }

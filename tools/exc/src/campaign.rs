@@ -137,6 +137,12 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
                 cases.len() * MODES.len()
             )));
         }
+        if dir.exists() && !dir.is_dir() {
+            return Err(input(format!(
+                "--record {}: not a directory",
+                dir.display()
+            )));
+        }
         std::fs::create_dir_all(dir)
             .map_err(|e| input(format!("--record {}: {e}", dir.display())))?;
     }
