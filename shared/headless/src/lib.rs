@@ -17,6 +17,7 @@
 //! What it is not: no bus, no clocks, no processes (that is `exc run`).
 
 pub mod campaign;
+pub mod limits;
 
 use std::path::{Path, PathBuf};
 
@@ -313,6 +314,9 @@ pub struct CycleResult {
     /// RMS of the pattern's own spread (its sd, scaled as the pattern) over the same
     /// samples: what `force_rmse_n` is judged against.
     pub pattern_sd_rms_n: Option<f64>,
+    /// The same error split by where the machine was: near its limits or clear of them.
+    #[serde(flatten)]
+    pub limits: limits::LimitShares,
     /// RMS of the estimated minus the true external tip force (vector) over the cycle.
     pub observer_rmse_n: f64,
     /// Largest true external load on the bucket (contact plus carried soil).
@@ -405,6 +409,7 @@ pub fn run_cycle(
     let mut result_force_sq = (0.0, 0usize);
     let mut result_force_sum = 0.0;
     let mut pattern_sd_sq = 0.0;
+    let mut limit_split = limits::LimitSplit::default();
     let mut observer_sq = (0.0, 0usize);
     let (mut peak_external, mut peak_estimate) = (0.0f64, 0.0f64);
     let mut commands = CanFrameBatch::default();
@@ -438,6 +443,11 @@ pub fn run_cycle(
             result_force_sum += err;
             result_force_sq.1 += 1;
             pattern_sd_sq += control.estimate.pattern_sd_n.powi(2);
+            let utilisation = truth
+                .lift_ratio
+                .max(truth.drag_ratio)
+                .max(truth.stall_ratio);
+            limit_split.push(err, control.estimate.pattern_sd_n, utilisation);
         }
 
         commands.frames.clear();
@@ -497,6 +507,7 @@ pub fn run_cycle(
         swept_fill_ratio: controller.swept_fill_ratio(),
         force_bias_n: (result_force_sq.1 > 0).then(|| result_force_sum / result_force_sq.1 as f64),
         pattern_sd_rms_n: rms((pattern_sd_sq, result_force_sq.1)),
+        limits: limit_split.finish(STEP_S),
         observer_rmse_n: rms(observer_sq).unwrap_or(0.0),
         peak_external_force_n: peak_external,
         peak_estimate_n: peak_estimate,

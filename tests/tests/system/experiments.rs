@@ -127,8 +127,20 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
                 "approach_s",
                 "longest_overload_s",
                 "longest_over_limit_s",
+                "force_rmse_clear_n",
+                "near_limits_share",
             ]) {
                 assert!(run.get(*key).is_some(), "{key} missing: {run}");
+            }
+            // The dig's error splits into the part near the machine's limits and the rest.
+            let near = run["near_limits_share"].as_f64().unwrap();
+            let share = run["near_limits_error_share"].as_f64().unwrap();
+            assert!(
+                (0.0..=1.0).contains(&near) && (0.0..=1.0).contains(&share),
+                "{run}"
+            );
+            if near == 0.0 {
+                assert_eq!(run["force_rmse_clear_n"], run["force_rmse_n"], "{run}");
             }
             // The dig's own time, the move to the plan's start apart.
             let (cycle, approach) = (
@@ -215,13 +227,30 @@ fn a_small_campaign_reports_every_case_and_a_case_is_its_seed() {
     } else {
         assert!(best.is_null() || best.as_f64().unwrap() > 0.0, "{best}");
     }
-    let reach_lines: Vec<&serde_json::Value> = again["acceptance"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|l| l["line"].as_str().unwrap().contains("some depth"))
-        .collect();
+    let lines_with = |words: &str| -> Vec<&serde_json::Value> {
+        again["acceptance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|l| l["line"].as_str().unwrap().contains(words))
+            .collect()
+    };
+    let reach_lines = lines_with("some depth (the plan's, ±0.15, ±0.3 m) reaches it");
     assert_eq!(reach_lines.len(), 2, "{reach_lines:?}");
+    // The strikes' fill judged where a cut at some depth fills the bucket (a case without
+    // obstacles is no strike: none struck in this one-case campaign).
+    let strike_lines = lines_with("after a strike the cut goes on");
+    assert_eq!(strike_lines.len(), 2, "{strike_lines:?}");
+    for line in strike_lines {
+        assert_eq!(line["holds"], false, "{line}");
+        assert!(
+            line["figures"]
+                .as_str()
+                .unwrap()
+                .contains("0 struck in all"),
+            "{line}"
+        );
+    }
     let medium = b["medium"].as_str().unwrap();
     let figures = reach_lines[0]["figures"].as_str().unwrap();
     assert!(

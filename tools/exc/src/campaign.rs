@@ -13,7 +13,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use exc_headless::campaign::{Campaign, Case, Family};
-use exc_headless::{CycleResult, CycleSetup, HeadlessError, Mode, run_cycle};
+use exc_headless::{CycleResult, CycleSetup, HeadlessError, Mode, limits, run_cycle};
 
 use crate::InputError;
 use crate::sim::{PlanSource, cycle_json, load_setup};
@@ -206,7 +206,7 @@ pub fn main(args: &CampaignArgs<'_>) -> anyhow::Result<ExitCode> {
         .enumerate()
         .map(|(i, case)| {
             let mut value = case_json(numbers[i], case, &by_case[i], &campaign);
-            if let Some(reach) = reachable.as_ref().and_then(|r| r[i]) {
+            if let Some(reach) = reachable.as_ref().map(|r| r[i]) {
                 value["band_reachable"] = json!(reach.in_band);
                 value["best_clean_fill_ratio"] = json!(reach.best_clean_fill);
             }
@@ -354,20 +354,18 @@ impl Reach {
     }
 }
 
-/// Per case (None for obstacle cases): what a nominal cut at the plan's own depth or one
-/// of [`REACH_SHIFTS_M`] reaches without overload — what any controller that only moves
-/// the cut up or down could reach on this plant.
+/// Per case: what a nominal cut at the plan's own depth or one of [`REACH_SHIFTS_M`]
+/// reaches without overload — what any controller that only moves the cut up or down
+/// could reach on this plant (with an obstacle: a cut that passes above it, or short of
+/// it, at some depth).
 fn reachability(
     args: &CampaignArgs<'_>,
     campaign: &Campaign,
     cases: &[Case],
     runs: &[Run],
-) -> anyhow::Result<Vec<Option<Reach>>> {
+) -> anyhow::Result<Vec<Reach>> {
     let mut jobs = Vec::new();
     for (i, case) in cases.iter().enumerate() {
-        if case.family == Family::Obstacle {
-            continue;
-        }
         for shift in REACH_SHIFTS_M {
             // The planner's ground `shift` lower than the case's: the plan cuts deeper.
             let bias = format!(
@@ -384,10 +382,7 @@ fn reachability(
         (*i, result)
     });
     bar.finish_and_clear();
-    let mut reach: Vec<Option<Reach>> = cases
-        .iter()
-        .map(|case| (case.family != Family::Obstacle).then(Reach::default))
-        .collect();
+    let mut reach = vec![Reach::default(); cases.len()];
     let own = runs
         .iter()
         .filter(|r| r.mode == Mode::Nominal)
@@ -397,15 +392,21 @@ fn reachability(
             .iter()
             .filter_map(|(i, r)| r.as_ref().map(|r| (*i, r))),
     ) {
-        if let Some(reach) = reach[i].as_mut() {
-            reach.add(result);
-        }
+        reach[i].add(result);
     }
     Ok(reach)
 }
 
-/// The band lines among the cases where it is reachable.
-fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]) -> Vec<Line> {
+/// The band lines among the cases without obstacles where the band is reachable, and the
+/// strikes' fill among the struck cases where a cut at some depth fills the bucket.
+fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Reach]) -> Vec<Line> {
+    let strikes = strike_fill_lines(cases, by_case, reach);
+    let mut lines = Vec::new();
+    let reach: Vec<Option<Reach>> = cases
+        .iter()
+        .zip(reach)
+        .map(|(case, r)| (case.family != Family::Obstacle).then_some(*r))
+        .collect();
     let reachable: Vec<Option<bool>> = reach.iter().map(|r| r.map(|r| r.in_band)).collect();
     let members: Vec<usize> = (0..cases.len())
         .filter(|&i| reachable[i] == Some(true))
@@ -423,7 +424,7 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]
     // The physical ceiling per medium: the most a clean nominal cut at any depth filled.
     let mut best: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
     let mut never_clean = 0;
-    for (case, r) in cases.iter().zip(reach) {
+    for (case, r) in cases.iter().zip(&reach) {
         match r.map(|r| r.best_clean_fill) {
             Some(Some(fill)) => best.entry(case.medium.as_str()).or_default().push(fill),
             Some(None) => never_clean += 1,
@@ -438,7 +439,8 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]
         })
         .collect::<Vec<_>>()
         .join(", ");
-    [Mode::Modulated, Mode::ModulatedAdaptive]
+    lines.extend(
+        [Mode::Modulated, Mode::ModulatedAdaptive]
         .iter()
         .map(|&mode| Line {
             line: format!(
@@ -453,6 +455,52 @@ fn reach_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Option<Reach>]
                 members.len(),
                 judged,
                 100.0 * rate(Mode::Nominal)
+            ),
+        }),
+    );
+    lines.extend(strikes);
+    lines
+}
+
+/// The obstacle cases nominal overloaded on: what the strike lines judge.
+fn struck_cases(cases: &[Case], by_case: &[CaseRuns<'_>]) -> Vec<usize> {
+    (0..cases.len())
+        .filter(|&i| {
+            cases[i].family == Family::Obstacle
+                && ok(&by_case[i], Mode::Nominal).is_some_and(|n| n.report.overload_events > 0)
+        })
+        .collect()
+}
+
+/// The strike line's "the cut goes on (fill ≥ 100 %)" among the struck cases where a
+/// nominal cut at some depth fills the bucket to its rated load without overload.
+fn strike_fill_lines(cases: &[Case], by_case: &[CaseRuns<'_>], reach: &[Reach]) -> Vec<Line> {
+    let struck = struck_cases(cases, by_case);
+    let members: Vec<usize> = struck
+        .iter()
+        .copied()
+        .filter(|&i| reach[i].best_clean_fill.is_some_and(|f| f >= 1.0))
+        .collect();
+    let filled = |mode: Mode, among: &[usize]| {
+        among
+            .iter()
+            .filter(|&&i| ok(&by_case[i], mode).is_some_and(|r| r.report.fill_ratio >= 1.0))
+            .count()
+    };
+    [Mode::Modulated, Mode::ModulatedAdaptive]
+        .iter()
+        .map(|&mode| Line {
+            line: format!(
+                "{}: after a strike the cut goes on (fill ≥ 100 %) where a nominal cut at some depth (the plan's, ±0.15, ±0.3 m) fills ≥ 100 % without overload",
+                mode.name()
+            ),
+            holds: !members.is_empty() && filled(mode, &members) == members.len(),
+            figures: format!(
+                "{} of the {} struck cases where one does ({} struck in all, {} of them filled ≥ 100 %)",
+                filled(mode, &members),
+                members.len(),
+                struck.len(),
+                filled(mode, &struck)
             ),
         })
         .collect()
@@ -758,23 +806,39 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
         let within = follow.iter().filter(|(e, sd)| e <= sd).count();
         let rmse = mean(follow.iter().map(|f| f.0));
         let sd = mean(follow.iter().map(|f| f.1));
+        // Where the error is: near the machine's limits or clear of them (the figures of
+        // the same in-band cases; the line is judged on the whole dig).
+        let in_band: Vec<&CycleResult> = (0..cases.len())
+            .filter_map(|i| ok(&by_case[i], mode))
+            .filter(|m| BAND.contains(&m.report.fill_ratio) && m.force_rmse_n.is_some())
+            .collect();
+        let clear: Vec<(f64, f64)> = in_band
+            .iter()
+            .filter_map(|m| {
+                Some((
+                    m.limits.force_rmse_clear_n?,
+                    m.limits.pattern_sd_clear_rms_n?,
+                ))
+            })
+            .collect();
         lines.push(Line {
             line: format!("{name}: the force follows the pattern: RMS(estimate − pattern) within the pattern's sd on the in-band cases"),
             holds: !follow.is_empty() && rmse <= sd,
             figures: format!(
-                "{} cases: RMS {:.1} kN vs sd {:.1} kN (means), within in {within} of them",
+                "{} cases: RMS {:.1} kN vs sd {:.1} kN (means), within in {within} of them; clear of the machine's limits (true load under {:.0} % of lift, drag and relief for {:.0} ms either side: {:.0} % of the dig) RMS {:.1} vs sd {:.1} kN, the rest carrying {:.0} % of the squared error",
                 follow.len(),
                 rmse / 1e3,
-                sd / 1e3
+                sd / 1e3,
+                100.0 * limits::NEAR_LIMIT_UTILISATION,
+                1e3 * limits::NEAR_LIMIT_WINDOW_S,
+                100.0 * (1.0 - mean(in_band.iter().map(|m| m.limits.near_limits_share))),
+                mean(clear.iter().map(|c| c.0)) / 1e3,
+                mean(clear.iter().map(|c| c.1)) / 1e3,
+                100.0 * mean(in_band.iter().map(|m| m.limits.near_limits_error_share)),
             ),
         });
         // 5. Strikes: obstacle cases where nominal overloaded.
-        let struck: Vec<usize> = (0..cases.len())
-            .filter(|&i| {
-                cases[i].family == Family::Obstacle
-                    && ok(&by_case[i], Mode::Nominal).is_some_and(|n| n.report.overload_events > 0)
-            })
-            .collect();
+        let struck = struck_cases(cases, by_case);
         let results: Vec<&CycleResult> = struck
             .iter()
             .filter_map(|&i| ok(&by_case[i], mode))

@@ -398,6 +398,12 @@ pub fn cycle_json(
     // Past json!'s recursion limit: added on its own.
     value["force_bias_n"] = json!(result.force_bias_n);
     value["swept_fill_ratio"] = json!(result.swept_fill_ratio);
+    // The force − pattern error near the machine's limits and clear of them.
+    let limits = &result.limits;
+    value["force_rmse_clear_n"] = json!(limits.force_rmse_clear_n);
+    value["pattern_sd_clear_rms_n"] = json!(limits.pattern_sd_clear_rms_n);
+    value["near_limits_share"] = json!(limits.near_limits_share);
+    value["near_limits_error_share"] = json!(limits.near_limits_error_share);
     value["longest_over_limit_s"] = json!(r.longest_over_limit_s);
     value
 }
