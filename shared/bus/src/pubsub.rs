@@ -1,7 +1,8 @@
 //! Typed ports over iceoryx2 publish-subscribe, each paired with an event port so that a
 //! subscriber's process can sleep in a WaitSet until data arrives.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
+use std::rc::Rc;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -159,6 +160,8 @@ struct Inbox<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySen
     listener: Listener<ipc::Service>,
     service: String,
     tracker: RefCell<SeqTracker>,
+    /// Wake-ups are left for the WaitSet while set ([`Probe::defer_wakeups`]).
+    wakeups_deferred: Cell<bool>,
 }
 
 impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std::fmt::Debug>
@@ -186,13 +189,18 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
             listener,
             service: service.to_owned(),
             tracker: RefCell::new(SeqTracker::default()),
+            wakeups_deferred: Cell::new(false),
         })
     }
 
     /// Consumes pending wake-ups. Called before receiving: a wake-up that arrives after
     /// this point belongs to data the receive may not see, and will wake the loop again.
+    /// Not while deferred: the loop found the data by looking, and the wake-up is left
+    /// for the WaitSet (which then wakes once more and finds nothing new).
     fn clear_wakeups(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if !self.wakeups_deferred.get() {
+            let _ = self.listener.try_wait(|_| {});
+        }
     }
 
     fn receive_error(&self, error: impl std::fmt::Debug) -> BusError {
@@ -206,7 +214,7 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
 /// Receives messages of one channel. Each message is copied out of shared memory (they
 /// are small and `Copy`), so no sample is held across a step.
 pub struct Subscriber<T: Message> {
-    inbox: Inbox<T, ()>,
+    inbox: Rc<Inbox<T, ()>>,
 }
 
 impl<T: Message> Subscriber<T> {
@@ -218,7 +226,7 @@ impl<T: Message> Subscriber<T> {
         history: usize,
     ) -> Result<Self, BusError> {
         Ok(Self {
-            inbox: Inbox::create(service, pubsub, events, buffer, history)?,
+            inbox: Rc::new(Inbox::create(service, pubsub, events, buffer, history)?),
         })
     }
 
@@ -284,6 +292,30 @@ impl<T: Message> Subscriber<T> {
     /// The wake-up port, for [`crate::ProcessLoop::on_data`].
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.inbox.listener
+    }
+
+    /// A look at the queue for [`crate::ProcessLoop::predict`], sharing the port.
+    pub(crate) fn probe(&self) -> Rc<dyn Probe> {
+        self.inbox.clone()
+    }
+}
+
+/// What a predictive wait polls: the data queue itself in shared memory, which a sample
+/// reaches before its wake-up is sent (no syscall to look, none to be woken).
+pub(crate) trait Probe {
+    /// Data is waiting.
+    fn has_data(&self) -> bool;
+    /// While `on`, receiving leaves the wake-ups for the WaitSet.
+    fn defer_wakeups(&self, on: bool);
+}
+
+impl<T: Message> Probe for Inbox<T, ()> {
+    fn has_data(&self) -> bool {
+        self.port.has_samples().unwrap_or(false)
+    }
+
+    fn defer_wakeups(&self, on: bool) {
+        self.wakeups_deferred.set(on);
     }
 }
 

@@ -10,7 +10,7 @@ use exc_messages::channels;
 use exc_messages::{Heartbeat, Message, ProcessState};
 
 use crate::predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
-use crate::pubsub::{CloudSubscriber, Publisher, Subscriber};
+use crate::pubsub::{CloudSubscriber, Probe, Publisher, Subscriber};
 use crate::timer::WakeTimer;
 use crate::{Bus, BusError, Clock, DeathWatch, PeriodicTimer, monotonic_ns, shutdown};
 
@@ -79,6 +79,8 @@ pub struct Trigger<'w, 'a> {
     input: Option<Rc<InputWatch>>,
     /// When its data last woke the loop (CLOCK_MONOTONIC ns), for a predictive wait.
     arrival: Rc<Cell<Option<u64>>>,
+    /// A look at its data queue, for a predictive wait (subscribers only).
+    probe: Option<Rc<dyn Probe>>,
 }
 
 impl<'w, 'a> Trigger<'w, 'a> {
@@ -87,7 +89,13 @@ impl<'w, 'a> Trigger<'w, 'a> {
             guard,
             input,
             arrival: Rc::new(Cell::new(None)),
+            probe: None,
         }
+    }
+
+    fn probing(mut self, probe: Rc<dyn Probe>) -> Self {
+        self.probe = Some(probe);
+        self
     }
 }
 
@@ -103,8 +111,10 @@ struct InputWatch {
 
 /// Why the loop woke up; passed to the callback once per cause.
 pub struct Wake {
-    /// None for the loop's own cycle tick.
+    /// None for the loop's own cycle tick (and for data found by polling).
     id: Option<WaitSetAttachmentId<ipc::Service>>,
+    /// Data a predictive wait found in its input's queue: that trigger's arrival cell.
+    polled: Option<Rc<Cell<Option<u64>>>>,
     /// When the loop woke for it (CLOCK_MONOTONIC ns).
     at_ns: u64,
 }
@@ -115,7 +125,11 @@ impl Wake {
         let hit = self
             .id
             .as_ref()
-            .is_some_and(|id| id.has_event_from(&trigger.guard));
+            .is_some_and(|id| id.has_event_from(&trigger.guard))
+            || self
+                .polled
+                .as_ref()
+                .is_some_and(|arrival| Rc::ptr_eq(arrival, &trigger.arrival));
         if hit {
             trigger.arrival.set(Some(self.at_ns));
             if let Some(input) = &trigger.input {
@@ -135,7 +149,7 @@ impl Wake {
 
     /// True for the loop's cycle tick (see [`ProcessLoop::with_period`]).
     pub fn is_tick(&self) -> bool {
-        self.id.is_none()
+        self.id.is_none() && self.polled.is_none()
     }
 }
 
@@ -171,11 +185,14 @@ pub struct ProcessLoop<'a> {
 }
 
 /// A predictive wait's state: the input's schedule, the timer that wakes the loop
-/// shortly before the next sample, and the window being polled. Polling is the WaitSet
-/// itself with a zero timeout, so every other input, tick and deadline is served as
-/// always while the loop polls.
+/// shortly before the next sample, and the window being polled. Polling looks at the
+/// input's queue (shared memory: no syscall, and a sample is there before its wake-up is
+/// sent), then asks the WaitSet with a zero timeout, so every other input, tick and
+/// deadline is served as always while the loop polls.
 struct Prediction {
     arrival: Rc<Cell<Option<u64>>>,
+    /// The input's queue, looked at while polling before the WaitSet is asked.
+    probe: Option<Rc<dyn Probe>>,
     seen_ns: Cell<Option<u64>>,
     predictor: RefCell<ArrivalPredictor>,
     timer: WakeTimer,
@@ -283,7 +300,7 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger::new(guard, None))
+        Ok(Trigger::new(guard, None).probing(subscriber.probe()))
     }
 
     /// Wakes the loop whenever a point cloud arrives.
@@ -325,7 +342,7 @@ impl<'a> ProcessLoop<'a> {
         });
         let id = WaitSetAttachmentId::from_guard(&guard);
         self.deadlines.borrow_mut().push((id, input.clone()));
-        Ok(Trigger::new(guard, Some(input)))
+        Ok(Trigger::new(guard, Some(input)).probing(subscriber.probe()))
     }
 
     /// Wakes the loop every `period`, for slow housekeeping (flushing, discovery). iceoryx2
@@ -358,6 +375,7 @@ impl<'a> ProcessLoop<'a> {
         };
         let prediction = Prediction {
             arrival: trigger.arrival.clone(),
+            probe: trigger.probe.clone(),
             seen_ns: Cell::new(None),
             predictor: RefCell::new(ArrivalPredictor::new(wait)),
             timer: WakeTimer::new()?,
@@ -493,6 +511,31 @@ impl<'a> ProcessLoop<'a> {
                 }
                 None => STOP_POLL,
             };
+            // Polling for the predicted sample: its queue first, which the sample reaches
+            // before its wake-up is sent. Found there, it is handled at once with the
+            // wake-up left pending: the WaitSet sees it next (its deadline reset, the
+            // callback finding nothing new).
+            if let Some((p, _)) = &prediction
+                && timeout.is_zero()
+                && p.polling.get().is_some()
+                && let Some(probe) = p.probe.as_ref().filter(|probe| probe.has_data())
+            {
+                let at_ns = monotonic_ns();
+                self.last_event_ns.set(at_ns);
+                let mut stats = self.stats.get();
+                stats.wakeups += 1;
+                self.stats.set(stats);
+                let wake = Wake {
+                    id: None,
+                    polled: Some(p.arrival.clone()),
+                    at_ns,
+                };
+                probe.defer_wakeups(true);
+                let flow = on_wake(&wake);
+                probe.defer_wakeups(false);
+                stop = flow == Flow::Stop;
+                continue;
+            }
             self.waitset
                 .wait_and_process_once_with_timeout(
                     |id| {
@@ -525,7 +568,11 @@ impl<'a> ProcessLoop<'a> {
                                     stats.worst_late_ns = stats.worst_late_ns.max(late);
                                 }
                                 self.stats.set(stats);
-                                Wake { id: None, at_ns }
+                                Wake {
+                                    id: None,
+                                    polled: None,
+                                    at_ns,
+                                }
                             }
                             _ => {
                                 // Data (not the loop's own ticks) keeps a lockstep loop polling.
@@ -533,6 +580,7 @@ impl<'a> ProcessLoop<'a> {
                                 self.account(&id, now);
                                 Wake {
                                     id: Some(id),
+                                    polled: None,
                                     at_ns,
                                 }
                             }

@@ -458,3 +458,73 @@ fn a_predictive_wait_loses_nothing_serves_other_inputs_and_stops_polling_a_silen
         "polled at most a window per sample: {stats:?}"
     );
 }
+
+/// The predictive wait finds a sample in its queue before its wake-up is sent and leaves
+/// the wake-up to the WaitSet: every sample is handled once, and the input's deadline
+/// sees every one of them (no miss while the stream runs).
+#[test]
+fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
+    let (a, b) = pair("predict-probe");
+    let prefix = a.prefix().clone();
+    let states = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let sent_states = 300u64;
+    let sender = std::thread::spawn(move || {
+        let bus = Bus::with_prefix("test-sender", prefix).unwrap();
+        let mut publisher = bus.publisher(&channels::MACHINE_STATE).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        let start = exc_bus::monotonic_ns();
+        for k in 0..sent_states {
+            exc_bus::sleep_until_ns(start + k * 1_000_000);
+            let mut state = MachineState::default();
+            state.header.seq = k;
+            publisher.publish(state, k).unwrap();
+        }
+    });
+    let clock = RealtimeClock;
+    let process = ProcessLoop::new(&b, &clock).unwrap();
+    let on_state = process
+        .on_data_within(&states, Duration::from_millis(5))
+        .unwrap();
+    let wait = exc_bus::PredictiveWait::new(
+        Duration::from_millis(1),
+        Duration::from_micros(80),
+        Duration::from_micros(250),
+    )
+    .unwrap();
+    process.predict(&on_state, Some(wait)).unwrap();
+    // Wakes the loop to see that the stream is over (no deadline of its own).
+    let _check = process.every(Duration::from_millis(1)).unwrap();
+    let (mut got, mut wakes) = (0u64, 0u64);
+    let mut last_at = None;
+    process
+        .run(|wake| {
+            if wake.is(&on_state) {
+                wakes += 1;
+                got += states.drain(|_| {}).unwrap();
+                last_at = Some(Instant::now());
+            }
+            // Stopped 2 ms after the last state: within its 5 ms deadline.
+            let stream_over = got == sent_states
+                && last_at.is_some_and(|t| t.elapsed() > Duration::from_millis(2));
+            if stream_over || last_at.is_some_and(|t| t.elapsed() > Duration::from_secs(2)) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    sender.join().unwrap();
+    let stats = process.prediction_stats();
+    assert_eq!(got, sent_states, "every state received once: {stats:?}");
+    assert!(stats.caught > 0, "states found by polling: {stats:?}");
+    // Each found sample's wake-up still reaches the WaitSet: a second wake, empty.
+    assert!(
+        wakes > sent_states,
+        "{wakes} wakes for {sent_states} states"
+    );
+    assert_eq!(
+        process.stats().deadline_misses,
+        0,
+        "no deadline missed while the stream ran: {stats:?}, {wakes} wakes"
+    );
+}
