@@ -266,17 +266,28 @@ pub const CYCLE_METRICS: [&str; 12] = [
 /// Runs `exc <args>` from the repository root (as the README does: `config/`) on its own
 /// service prefix, so a command that opens the bus meets no other test's set.
 pub fn exc(args: &[&str]) -> std::process::Output {
+    exc_with_env(args, &[])
+}
+
+/// [`exc`] with these environment variables set (for it and the processes it starts).
+pub fn exc_with_env(args: &[&str], env: &[(&str, &str)]) -> std::process::Output {
     std::process::Command::new(binary("exc"))
         .args(args)
         .current_dir(workspace())
         .env(exc_messages::channels::PREFIX_ENV, unique_prefix("cli"))
+        .envs(env.iter().copied())
         .output()
         .unwrap_or_else(|e| panic!("exc {args:?}: {e}"))
 }
 
 /// The stdout of `exc <args>`, which must succeed.
 pub fn exc_ok(args: &[&str]) -> String {
-    let out = exc(args);
+    exc_ok_with_env(args, &[])
+}
+
+/// [`exc_ok`] with these environment variables set.
+pub fn exc_ok_with_env(args: &[&str], env: &[(&str, &str)]) -> String {
+    let out = exc_with_env(args, env);
     assert!(out.status.success(), "{}", failure(args, &out));
     String::from_utf8_lossy(&out.stdout).into_owned()
 }

@@ -32,6 +32,10 @@ const LOCKSTEP_POLL_NS: u64 = 2_000_000;
 /// default: sets side by side (as the tests run them) starve each other when they poll.
 pub const LOCKSTEP_POLL_ENV: &str = "EXC_LOCKSTEP_POLL";
 
+/// A polling lockstep loop asks the WaitSet once every this many idle turns (it looks at
+/// its queues every turn).
+const LOCKSTEP_WAITSET_EVERY: u32 = 16;
+
 /// What the loop's callback wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -182,7 +186,13 @@ pub struct ProcessLoop<'a> {
     last_event_ns: Cell<u64>,
     /// Lockstep with [`LOCKSTEP_POLL_ENV`] `on`.
     lockstep_polls: bool,
+    /// Every data trigger's queue and arrival cell, for a polling lockstep loop.
+    probes: RefCell<Vec<(Rc<dyn Probe>, Arrival)>>,
 }
+
+/// When a trigger's data last woke the loop (CLOCK_MONOTONIC ns), shared by the trigger
+/// and what polls for it.
+type Arrival = Rc<Cell<Option<u64>>>;
 
 /// A predictive wait's state: the input's schedule, the timer that wakes the loop
 /// shortly before the next sample, and the window being polled. Polling looks at the
@@ -265,6 +275,7 @@ impl<'a> ProcessLoop<'a> {
                 && std::env::var(LOCKSTEP_POLL_ENV).is_ok_and(|v| v.trim() == "on"),
             prediction: OnceCell::new(),
             last_event_ns: Cell::new(0),
+            probes: RefCell::new(Vec::new()),
         };
         process.beat(ProcessState::Starting);
         Ok(process)
@@ -300,7 +311,19 @@ impl<'a> ProcessLoop<'a> {
             .waitset
             .attach_notification(subscriber.listener())
             .map_err(Self::attach_error)?;
-        Ok(Trigger::new(guard, None).probing(subscriber.probe()))
+        Ok(self.probed(Trigger::new(guard, None).probing(subscriber.probe())))
+    }
+
+    /// `trigger`, its queue noted for a polling lockstep loop.
+    fn probed<'w, 's>(&self, trigger: Trigger<'w, 's>) -> Trigger<'w, 's> {
+        if self.lockstep_polls
+            && let Some(probe) = &trigger.probe
+        {
+            self.probes
+                .borrow_mut()
+                .push((probe.clone(), trigger.arrival.clone()));
+        }
+        trigger
     }
 
     /// Wakes the loop whenever a point cloud arrives.
@@ -342,7 +365,7 @@ impl<'a> ProcessLoop<'a> {
         });
         let id = WaitSetAttachmentId::from_guard(&guard);
         self.deadlines.borrow_mut().push((id, input.clone()));
-        Ok(Trigger::new(guard, Some(input)).probing(subscriber.probe()))
+        Ok(self.probed(Trigger::new(guard, Some(input)).probing(subscriber.probe())))
     }
 
     /// Wakes the loop every `period`, for slow housekeeping (flushing, discovery). iceoryx2
@@ -498,6 +521,7 @@ impl<'a> ProcessLoop<'a> {
         };
         self.beat(ProcessState::Running);
         let mut stop = false;
+        let mut idle_spins = 0u32;
         while !stop && !shutdown::requested() {
             let now_ns = monotonic_ns();
             let timeout = match &prediction {
@@ -505,8 +529,43 @@ impl<'a> ProcessLoop<'a> {
                 None if self.lockstep_polls
                     && now_ns.saturating_sub(self.last_event_ns.get()) < LOCKSTEP_POLL_NS =>
                 {
+                    // The queues first: data found there is handled without a syscall
+                    // (receiving consumes its wake-up, which lockstep needs no deadline
+                    // for).
+                    let found = self
+                        .probes
+                        .borrow()
+                        .iter()
+                        .find(|(probe, _)| probe.has_data())
+                        .cloned();
+                    if let Some((probe, arrival)) = found {
+                        let at_ns = monotonic_ns();
+                        let mut stats = self.stats.get();
+                        stats.wakeups += 1;
+                        self.stats.set(stats);
+                        let wake = Wake {
+                            id: None,
+                            polled: Some(arrival),
+                            at_ns,
+                        };
+                        stop = on_wake(&wake) == Flow::Stop;
+                        // Data the callback left in its queue is no news: it keeps the
+                        // loop polling only as long as the last data taken does.
+                        if !probe.has_data() {
+                            self.last_event_ns.set(at_ns);
+                        }
+                        continue;
+                    }
                     // SAFETY: plain syscall: lets a process with work run first.
                     unsafe { libc::sched_yield() };
+                    // The WaitSet (ticks, heartbeats, deaths, inputs without a queue to
+                    // look at) every few turns: each asking is a syscall or more.
+                    idle_spins = idle_spins.wrapping_add(1);
+                    if !self.probes.borrow().is_empty()
+                        && !idle_spins.is_multiple_of(LOCKSTEP_WAITSET_EVERY)
+                    {
+                        continue;
+                    }
                     Duration::ZERO
                 }
                 None => STOP_POLL,

@@ -90,20 +90,29 @@ fn assert_same_cycle(run: &serde_json::Value, scenario: &str, mode: &str) {
     }
 }
 
+/// Also the polling lockstep loop's (`EXC_LOCKSTEP_POLL=on`: data taken from the queues
+/// as it lands, the WaitSet asked every few turns): nothing depends on how a loop waits.
 #[test]
 fn lockstep_overloads_are_those_of_the_headless_loop() {
-    let lines = exc_json(&[
-        "run",
-        "--clock",
-        "lockstep",
-        "--planner",
-        "taught",
-        "--scenario",
-        "wrong-terrain",
-        "--mode",
-        "nominal",
-        "--json",
-    ]);
+    let polling = [(exc_bus::LOCKSTEP_POLL_ENV, "on")];
+    let lines: Vec<serde_json::Value> = exc_system_tests::exc_ok_with_env(
+        &[
+            "run",
+            "--clock",
+            "lockstep",
+            "--planner",
+            "taught",
+            "--scenario",
+            "wrong-terrain",
+            "--mode",
+            "nominal",
+            "--json",
+        ],
+        &polling,
+    )
+    .lines()
+    .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+    .collect();
     // (buried-pipe nominal, the old case, now halts on the estimated force in exc run's
     // enforce mode since the plant's base tips and slides: wrong-terrain overloads
     // without a halt.)
