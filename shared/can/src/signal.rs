@@ -368,13 +368,8 @@ impl Encoding {
 fn round_half_away(x: f64) -> i64 {
     let truncated = x as i64;
     let fraction = x - truncated as f64;
-    if fraction >= 0.5 {
-        truncated + 1
-    } else if fraction <= -0.5 {
-        truncated - 1
-    } else {
-        truncated
-    }
+    // Without branches: the fraction of a noisy signal is a coin toss to a predictor.
+    truncated + i64::from(fraction >= 0.5) - i64::from(fraction <= -0.5)
 }
 
 #[cfg(test)]
