@@ -81,9 +81,9 @@ pub struct Trigger<'w, 'a> {
     guard: WaitSetGuard<'w, 'a, ipc::Service>,
     /// For data with a deadline: what the loop knows of its input.
     input: Option<Rc<InputWatch>>,
-    /// When its data last woke the loop (CLOCK_MONOTONIC ns), for a predictive wait.
-    arrival: Rc<Cell<Option<u64>>>,
-    /// A look at its data queue, for a predictive wait (subscribers only).
+    /// When its data last woke the loop, for a predictive wait.
+    arrival: Arrival,
+    /// A look at its data queue, for a polling loop (subscribers only).
     probe: Option<Rc<dyn Probe>>,
 }
 
@@ -117,8 +117,8 @@ struct InputWatch {
 pub struct Wake {
     /// None for the loop's own cycle tick (and for data found by polling).
     id: Option<WaitSetAttachmentId<ipc::Service>>,
-    /// Data a predictive wait found in its input's queue: that trigger's arrival cell.
-    polled: Option<Rc<Cell<Option<u64>>>>,
+    /// Data a polling loop found in an input's queue: that trigger's arrival cell.
+    polled: Option<Arrival>,
     /// When the loop woke for it (CLOCK_MONOTONIC ns).
     at_ns: u64,
 }
@@ -200,7 +200,7 @@ type Arrival = Rc<Cell<Option<u64>>>;
 /// sent), then asks the WaitSet with a zero timeout, so every other input, tick and
 /// deadline is served as always while the loop polls.
 struct Prediction {
-    arrival: Rc<Cell<Option<u64>>>,
+    arrival: Arrival,
     /// The input's queue, looked at while polling before the WaitSet is asked.
     probe: Option<Rc<dyn Probe>>,
     seen_ns: Cell<Option<u64>>,
@@ -496,6 +496,18 @@ impl<'a> ProcessLoop<'a> {
         }
     }
 
+    /// Data found in the queue of the trigger of `arrival` at `at_ns`: one wake for it.
+    fn found(&self, arrival: Arrival, at_ns: u64, on_wake: impl FnOnce(&Wake) -> Flow) -> Flow {
+        let mut stats = self.stats.get();
+        stats.wakeups += 1;
+        self.stats.set(stats);
+        on_wake(&Wake {
+            id: None,
+            polled: Some(arrival),
+            at_ns,
+        })
+    }
+
     /// Runs until a stop request or [`Flow::Stop`]; calls `on_wake` once per cause.
     pub fn run(&self, mut on_wake: impl FnMut(&Wake) -> Flow) -> Result<LoopStats, BusError> {
         let heartbeat = self
@@ -540,15 +552,7 @@ impl<'a> ProcessLoop<'a> {
                         .cloned();
                     if let Some((probe, arrival)) = found {
                         let at_ns = monotonic_ns();
-                        let mut stats = self.stats.get();
-                        stats.wakeups += 1;
-                        self.stats.set(stats);
-                        let wake = Wake {
-                            id: None,
-                            polled: Some(arrival),
-                            at_ns,
-                        };
-                        stop = on_wake(&wake) == Flow::Stop;
+                        stop = self.found(arrival, at_ns, &mut on_wake) == Flow::Stop;
                         // Data the callback left in its queue is no news: it keeps the
                         // loop polling only as long as the last data taken does.
                         if !probe.has_data() {
@@ -581,18 +585,9 @@ impl<'a> ProcessLoop<'a> {
             {
                 let at_ns = monotonic_ns();
                 self.last_event_ns.set(at_ns);
-                let mut stats = self.stats.get();
-                stats.wakeups += 1;
-                self.stats.set(stats);
-                let wake = Wake {
-                    id: None,
-                    polled: Some(p.arrival.clone()),
-                    at_ns,
-                };
                 probe.defer_wakeups(true);
-                let flow = on_wake(&wake);
+                stop = self.found(p.arrival.clone(), at_ns, &mut on_wake) == Flow::Stop;
                 probe.defer_wakeups(false);
-                stop = flow == Flow::Stop;
                 continue;
             }
             self.waitset

@@ -407,12 +407,7 @@ fn a_predictive_wait_loses_nothing_serves_other_inputs_and_stops_polling_a_silen
     let on_state = process.on_data(&states).unwrap();
     let on_beat = process.on_data(&beats).unwrap();
     let _housekeeping = process.every(Duration::from_millis(10)).unwrap();
-    let wait = exc_bus::PredictiveWait::new(
-        Duration::from_millis(1),
-        Duration::from_micros(80),
-        Duration::from_micros(250),
-    )
-    .unwrap();
+    let wait = predictive_1khz();
     process.predict(&on_state, Some(wait)).unwrap();
     assert!(
         process.predict(&on_beat, Some(wait)).is_err(),
@@ -459,6 +454,16 @@ fn a_predictive_wait_loses_nothing_serves_other_inputs_and_stops_polling_a_silen
     );
 }
 
+/// A predictive wait on a 1 kHz stream: 80 µs ahead, at most 250 µs of polling.
+fn predictive_1khz() -> exc_bus::PredictiveWait {
+    exc_bus::PredictiveWait::new(
+        Duration::from_millis(1),
+        Duration::from_micros(80),
+        Duration::from_micros(250),
+    )
+    .unwrap()
+}
+
 /// The predictive wait finds a sample in its queue before its wake-up is sent and leaves
 /// the wake-up to the WaitSet: every sample is handled once, and the input's deadline
 /// sees every one of them (no miss while the stream runs).
@@ -485,12 +490,7 @@ fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
     let on_state = process
         .on_data_within(&states, Duration::from_millis(5))
         .unwrap();
-    let wait = exc_bus::PredictiveWait::new(
-        Duration::from_millis(1),
-        Duration::from_micros(80),
-        Duration::from_micros(250),
-    )
-    .unwrap();
+    let wait = predictive_1khz();
     process.predict(&on_state, Some(wait)).unwrap();
     // Wakes the loop to see that the stream is over (no deadline of its own).
     let _check = process.every(Duration::from_millis(1)).unwrap();
