@@ -796,22 +796,19 @@ fn acceptance(cases: &[Case], by_case: &[CaseRuns<'_>], families: &[Group]) -> V
             ),
         });
         // 4. The force follows the pattern on the in-band cases.
-        let follow: Vec<(f64, f64)> = (0..cases.len())
-            .filter_map(|i| {
-                let m = ok(&by_case[i], mode)?;
-                BAND.contains(&m.report.fill_ratio)
-                    .then_some((m.force_rmse_n?, m.pattern_sd_rms_n?))
-            })
+        let in_band: Vec<&CycleResult> = (0..cases.len())
+            .filter_map(|i| ok(&by_case[i], mode))
+            .filter(|m| BAND.contains(&m.report.fill_ratio) && m.force_rmse_n.is_some())
+            .collect();
+        let follow: Vec<(f64, f64)> = in_band
+            .iter()
+            .filter_map(|m| Some((m.force_rmse_n?, m.pattern_sd_rms_n?)))
             .collect();
         let within = follow.iter().filter(|(e, sd)| e <= sd).count();
         let rmse = mean(follow.iter().map(|f| f.0));
         let sd = mean(follow.iter().map(|f| f.1));
         // Where the error is: near the machine's limits or clear of them (the figures of
         // the same in-band cases; the line is judged on the whole dig).
-        let in_band: Vec<&CycleResult> = (0..cases.len())
-            .filter_map(|i| ok(&by_case[i], mode))
-            .filter(|m| BAND.contains(&m.report.fill_ratio) && m.force_rmse_n.is_some())
-            .collect();
         let clear: Vec<(f64, f64)> = in_band
             .iter()
             .filter_map(|m| {
