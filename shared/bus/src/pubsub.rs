@@ -294,13 +294,14 @@ impl<T: Message> Subscriber<T> {
         &self.inbox.listener
     }
 
-    /// A look at the queue for [`crate::ProcessLoop::predict`], sharing the port.
+    /// A look at the queue for a polling loop (the predictive wait, lockstep polling),
+    /// sharing the port.
     pub(crate) fn probe(&self) -> Rc<dyn Probe> {
         self.inbox.clone()
     }
 }
 
-/// What a predictive wait polls: the data queue itself in shared memory, which a sample
+/// What a polling loop looks at: the data queue itself in shared memory, which a sample
 /// reaches before its wake-up is sent (no syscall to look, none to be woken).
 pub(crate) trait Probe {
     /// Data is waiting.
