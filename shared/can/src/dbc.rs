@@ -226,6 +226,7 @@ impl<const N: usize> FrameEncoder<N> {
     /// The frame of `values` (physical, in the order the encoder was built with) and
     /// rolling counter `counter`; a value outside its signal's `[min, max]` (or NaN) is
     /// refused, naming it, as [`Dbc::encode`] does.
+    #[inline(always)]
     pub fn encode(&self, values: [f64; N], counter: u8) -> Result<CanFrame, CanError> {
         // The payload built as one little-endian word, in registers.
         let mut word = 0u64;
@@ -359,7 +360,7 @@ impl<'a> Decoded<'a> {
     }
 
     fn value_of(&self, signal: &Signal) -> f64 {
-        signal.physical(signal.raw(&self.data))
+        signal.value_in(&self.data)
     }
 }
 

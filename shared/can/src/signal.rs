@@ -276,6 +276,20 @@ impl Signal {
         }
     }
 
+    /// Physical value of the signal in `data`: [`Self::physical`] of [`Self::raw`], to
+    /// the bit, without the i128 (whose conversion to f64 is a library call).
+    #[inline]
+    pub(crate) fn value_in(&self, data: &[u8; 8]) -> f64 {
+        let bits = self.layout.extract(data);
+        let raw = if self.signed {
+            let unused = 64 - u32::from(self.size);
+            (((bits << unused) as i64) >> unused) as f64
+        } else {
+            bits as f64
+        };
+        raw * self.factor + self.offset
+    }
+
     /// Physical value of a raw value.
     #[inline]
     pub(crate) fn physical(&self, raw: i128) -> f64 {
@@ -492,6 +506,44 @@ mod tests {
             // Signed 1-bit: the only values are 0 and -1.
             let s = signal(13, 1, order, true);
             assert_eq!(s.raw(&[0, 0x20, 0, 0, 0, 0, 0, 0]), -1);
+        }
+    }
+
+    #[test]
+    fn the_value_in_a_payload_is_the_physical_value_of_its_raw_value_to_the_bit() {
+        // Every layout, signed and unsigned, a scale with a rounding product, payloads
+        // from an LCG (unsigned 64-bit values above i64::MAX included).
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        for order in [ByteOrder::LittleEndian, ByteOrder::BigEndian] {
+            for signed in [false, true] {
+                for start in 0..64 {
+                    for size in 1..=64 {
+                        let Ok(s) = Signal::new(
+                            "s",
+                            start,
+                            size,
+                            order,
+                            signed,
+                            0.1,
+                            -3.7,
+                            (0.0, 0.0),
+                            "",
+                            8,
+                        ) else {
+                            continue;
+                        };
+                        seed = seed
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        let data = (seed ^ seed.rotate_left(29)).to_le_bytes();
+                        assert_eq!(
+                            s.value_in(&data).to_bits(),
+                            s.physical(s.raw(&data)).to_bits(),
+                            "{order:?} signed {signed} start {start} size {size}"
+                        );
+                    }
+                }
+            }
         }
     }
 

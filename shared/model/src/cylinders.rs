@@ -122,11 +122,14 @@ impl Cylinder {
     /// Moment arm ∂l/∂θ_joint at the joint angle (m; equals m/rad): the signed distance
     /// from the joint pin to the cylinder line.
     pub fn moment_arm_at_m(&self, joint_angle_rad: f64) -> f64 {
-        let l = self.length_at_m(joint_angle_rad);
+        // Sine and cosine of the one angle in one call ([`Self::length_at_m`]'s formula).
+        let (sin, cos) = (self.gamma0_rad + joint_angle_rad).sin_cos();
+        let (a, b) = (self.parent_lever_m, self.child_lever_m);
+        let l = (a * a + b * b - 2.0 * a * b * cos).max(0.0).sqrt();
         if l < 1e-9 {
             return 0.0;
         }
-        self.parent_lever_m * self.child_lever_m * (self.gamma0_rad + joint_angle_rad).sin() / l
+        a * b * sin / l
     }
 
     /// Force of the group, + pushing: F = A_head p_head − A_rod p_rod (N).

@@ -134,6 +134,9 @@ pub struct Base {
     pub slide_m: f64,
     /// Slide rate, m/s.
     pub slide_rate_m_s: f64,
+    /// The rotation by `pitch_rad`, kept for the pitch it was made for: a step turns
+    /// a dozen vectors by the same pitch, and each sine and cosine is a library call.
+    rotation: (f64, Rotation2<f64>),
 }
 
 impl Base {
@@ -145,6 +148,15 @@ impl Base {
             pitch_rate_rad_s: 0.0,
             slide_m: 0.0,
             slide_rate_m_s: 0.0,
+            rotation: (0.0, Rotation2::new(0.0)),
+        }
+    }
+
+    /// The rotation by the present pitch (machine frame → world frame).
+    fn rotation(&self) -> Rotation2<f64> {
+        match self.rotation {
+            (pitch, rotation) if pitch.to_bits() == self.pitch_rad.to_bits() => rotation,
+            _ => Rotation2::new(self.pitch_rad),
         }
     }
 
@@ -186,17 +198,20 @@ impl Base {
 
     /// A machine-frame point in the world frame.
     pub fn to_world(&self, p_m: Point2<f64>) -> Point2<f64> {
-        self.pose().to_world(p_m)
+        // [`MachinePose::to_world`]'s formula, with the kept rotation.
+        let e = self.pose().pivot_m;
+        e + self.rotation() * (p_m - e) + Vector2::new(self.slide_m, 0.0)
     }
 
     /// A machine-frame direction in the world frame.
     pub fn rotate_to_world(&self, v_m: Vector2<f64>) -> Vector2<f64> {
-        Rotation2::new(self.pitch_rad) * v_m
+        self.rotation() * v_m
     }
 
-    /// A world direction in the machine frame.
+    /// A world direction in the machine frame. (The inverse rotation is the transpose:
+    /// sin(−x) = −sin x, so it is `Rotation2::new(−pitch)` to the bit.)
     pub fn rotate_to_machine(&self, v_w: Vector2<f64>) -> Vector2<f64> {
-        Rotation2::new(-self.pitch_rad) * v_w
+        self.rotation().inverse() * v_w
     }
 
     /// Velocity of the machine's point at world position `p_w` due to the base's motion.
@@ -296,6 +311,7 @@ impl Base {
                 self.pitch_rad = 0.0;
                 self.pitch_rate_rad_s = 0.0;
             }
+            self.rotation = (self.pitch_rad, Rotation2::new(self.pitch_rad));
         }
         // Slide.
         let p = &self.params;
@@ -324,6 +340,34 @@ mod tests {
 
     fn shipped() -> MachineParams {
         MachineParams::embedded_default().unwrap()
+    }
+
+    #[test]
+    fn the_kept_rotation_turns_as_the_pitch_does_to_the_bit() {
+        let mut base = Base::new(BaseParams::from_machine(&shipped()));
+        let (p, v) = (Point2::new(4.2, -1.3), Vector2::new(-0.7, 2.9));
+        for k in -300..=300 {
+            let pitch = f64::from(k) * 1.7e-3;
+            for kept in [false, true] {
+                base.pitch_rad = pitch;
+                base.slide_m = 0.01 * f64::from(k);
+                if kept {
+                    base.rotation = (pitch, Rotation2::new(pitch));
+                }
+                let bits = |v: Vector2<f64>| (v.x.to_bits(), v.y.to_bits());
+                assert_eq!(
+                    bits(base.to_world(p).coords),
+                    bits(base.pose().to_world(p).coords),
+                    "{pitch}"
+                );
+                assert_eq!(bits(base.rotate_to_world(v)), bits(Rotation2::new(pitch) * v));
+                assert_eq!(
+                    bits(base.rotate_to_machine(v)),
+                    bits(Rotation2::new(-pitch) * v),
+                    "{pitch}"
+                );
+            }
+        }
     }
 
     #[test]

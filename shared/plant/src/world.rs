@@ -376,8 +376,8 @@ impl Plant {
     /// opening's normal is the pin → tip direction turned back by 90°, (sin φ, −cos φ):
     /// it faces the machine at φ = −π/2 and up when the bucket is curled (φ ≈ −3.9).
     fn pour(&mut self, phi_rad: f64, tip: Point2<f64>, dt_s: f64) -> Result<(), PlantError> {
-        let opening_z = -phi_rad.cos();
-        if self.ledger.in_bucket_kg <= 0.0 || opening_z > -POUR_TILT_RAD.sin() {
+        // (An empty bucket pours nothing: its opening is not looked at.)
+        if self.ledger.in_bucket_kg <= 0.0 || -phi_rad.cos() > -POUR_TILT_RAD.sin() {
             return Ok(());
         }
         let kg = (self.spill_limit_kg / POUR_TIME_S * dt_s).min(self.ledger.in_bucket_kg);
