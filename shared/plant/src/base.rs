@@ -360,7 +360,10 @@ mod tests {
                     bits(base.pose().to_world(p).coords),
                     "{pitch}"
                 );
-                assert_eq!(bits(base.rotate_to_world(v)), bits(Rotation2::new(pitch) * v));
+                assert_eq!(
+                    bits(base.rotate_to_world(v)),
+                    bits(Rotation2::new(pitch) * v)
+                );
                 assert_eq!(
                     bits(base.rotate_to_machine(v)),
                     bits(Rotation2::new(-pitch) * v),

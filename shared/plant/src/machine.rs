@@ -165,6 +165,108 @@ impl HydraulicArm {
         tau_ext: &Vector3<f64>,
         dt_s: f64,
     ) -> Result<Prediction, PlantError> {
+        self.predict_driven(&self.drive(terms, angle_ref, rate_ref)?, tau_ext, dt_s)
+    }
+
+    /// What every step from the present state towards `angle_ref` / `rate_ref` shares,
+    /// whatever external torque it meets ([`Self::predict_driven`]).
+    pub fn drive<'t>(
+        &self,
+        terms: &'t ArmTerms,
+        angle_ref: &Vector3<f64>,
+        rate_ref: &Vector3<f64>,
+    ) -> Result<ArmDrive<'t>, PlantError> {
+        if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
+            return Err(PlantError::Diverged(
+                "arm step: the terms are of another state".into(),
+            ));
+        }
+        let theta_dot = self.theta_dot;
+        let at = &terms.dynamics;
+        let arms = terms.arms;
+        // Valve: the commanded joint rate, limited by the flow each valve can pass.
+        let mut rate_cmd = rate_ref + (angle_ref - self.theta) * self.servo.position_gain_per_s;
+        for j in 0..3 {
+            let limit = self.servo.max_cylinder_speed_m_s[j] / arms[j].abs().max(1e-3);
+            rate_cmd[j] = rate_cmd[j].clamp(-limit, limit);
+        }
+        // Flow source: the torque that brings the rate to the command within
+        // `response_s`, before the load (which [`Self::predict_driven`] subtracts).
+        let unloaded_nm = at.mass * (rate_cmd - theta_dot) / self.servo.response_s
+            + at.coriolis * theta_dot
+            + at.gravity
+            + at.friction;
+        Ok(ArmDrive { terms, unloaded_nm })
+    }
+
+    /// [`Self::predict`] from a [`Self::drive`] of the present state.
+    pub fn predict_driven(
+        &self,
+        drive: &ArmDrive,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<Prediction, PlantError> {
+        let mut out = ArmStep::default();
+        let (next, next_rate) = self.motion(drive, tau_ext, dt_s, &mut out)?;
+        let cylinders = &self.model.cylinders;
+        let limits = &self.model.kinematics.limits;
+        for joint in Joint::ALL {
+            let j = joint.index();
+            let cylinder = cylinders.cylinder(joint);
+            let force = out.cylinder_force_n[j];
+            // Pressures that make this force, with the other side at return pressure.
+            let p_return = self.servo.return_pressure_pa;
+            if force >= 0.0 {
+                out.rod_pressure_pa[j] = p_return;
+                out.head_pressure_pa[j] =
+                    (force + cylinder.rod_annulus_area_m2 * p_return) / cylinder.head_area_m2;
+            } else {
+                out.head_pressure_pa[j] = p_return;
+                out.rod_pressure_pa[j] =
+                    (cylinder.head_area_m2 * p_return - force) / cylinder.rod_annulus_area_m2;
+            }
+            let speed = (drive.terms.arms[j] * next_rate[j]).abs();
+            // A cylinder held at the end of its stroke also reaches relief with the valve
+            // open; that is the stop working, not a stall against the load.
+            let at_stop = next[j] <= limits.min_rad[j] || next[j] >= limits.max_rad[j];
+            out.stalled[j] = out.saturated[j] && speed < self.servo.stall_speed_m_s && !at_stop;
+            let (min_n, max_n) = cylinder.force_limits_n(self.relief_pressure_pa);
+            out.relief_ratio[j] = match (at_stop, force >= 0.0) {
+                (true, _) => 0.0,
+                (false, true) => force / max_n,
+                (false, false) => force / min_n,
+            };
+        }
+        Ok(Prediction {
+            step: out,
+            theta: next,
+            theta_dot: next_rate,
+        })
+    }
+
+    /// The joint rates [`Self::predict_driven`] would end the step with, without the
+    /// pressures and relief figures (the plant's probe of the free motion).
+    pub fn rates_driven(
+        &self,
+        drive: &ArmDrive,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<Vector3<f64>, PlantError> {
+        Ok(self
+            .motion(drive, tau_ext, dt_s, &mut ArmStep::default())?
+            .1)
+    }
+
+    /// The step's joint angles and rates; its cylinder forces and torques into `out`.
+    #[inline(always)]
+    fn motion(
+        &self,
+        drive: &ArmDrive,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+        out: &mut ArmStep,
+    ) -> Result<(Vector3<f64>, Vector3<f64>), PlantError> {
+        let terms = drive.terms;
         if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
             return Err(PlantError::Diverged(
                 "arm step: the terms are of another state".into(),
@@ -175,22 +277,8 @@ impl HydraulicArm {
         let at = &terms.dynamics;
         let cylinders = &self.model.cylinders;
         let arms = terms.arms;
+        let wanted = drive.unloaded_nm - tau_ext;
 
-        // Valve: the commanded joint rate, limited by the flow each valve can pass.
-        let mut rate_cmd = rate_ref + (angle_ref - theta) * self.servo.position_gain_per_s;
-        for j in 0..3 {
-            let limit = self.servo.max_cylinder_speed_m_s[j] / arms[j].abs().max(1e-3);
-            rate_cmd[j] = rate_cmd[j].clamp(-limit, limit);
-        }
-
-        // Flow source: the torque that brings the rate to the command within `response_s`.
-        let wanted = at.mass * (rate_cmd - theta_dot) / self.servo.response_s
-            + at.coriolis * theta_dot
-            + at.gravity
-            + at.friction
-            - tau_ext;
-
-        let mut out = ArmStep::default();
         for joint in Joint::ALL {
             let j = joint.index();
             let cylinder = cylinders.cylinder(joint);
@@ -205,19 +293,7 @@ impl HydraulicArm {
             out.saturated[j] = force != force_wanted;
             out.cylinder_force_n[j] = force;
             out.actuator_torque_nm[j] = force * arm;
-            // Pressures that make this force, with the other side at return pressure.
-            let p_return = self.servo.return_pressure_pa;
-            if force >= 0.0 {
-                out.rod_pressure_pa[j] = p_return;
-                out.head_pressure_pa[j] =
-                    (force + cylinder.rod_annulus_area_m2 * p_return) / cylinder.head_area_m2;
-            } else {
-                out.head_pressure_pa[j] = p_return;
-                out.rod_pressure_pa[j] =
-                    (cylinder.head_area_m2 * p_return - force) / cylinder.rod_annulus_area_m2;
-            }
         }
-
         let theta_ddot =
             ArmDynamics::forward_dynamics_at(at, &theta_dot, &(out.actuator_torque_nm + tau_ext))
                 .map_err(|e| PlantError::Diverged(format!("arm dynamics: {e}")))?;
@@ -282,27 +358,7 @@ impl HydraulicArm {
                 "arm state not finite (θ = {next:?}, θ̇ = {next_rate:?})"
             )));
         }
-        for j in 0..3 {
-            let speed = (arms[j] * next_rate[j]).abs();
-            // A cylinder held at the end of its stroke also reaches relief with the valve
-            // open; that is the stop working, not a stall against the load.
-            let at_stop = next[j] <= limits.min_rad[j] || next[j] >= limits.max_rad[j];
-            out.stalled[j] = out.saturated[j] && speed < self.servo.stall_speed_m_s && !at_stop;
-            let (min_n, max_n) = cylinders
-                .cylinder(Joint::ALL[j])
-                .force_limits_n(self.relief_pressure_pa);
-            let force = out.cylinder_force_n[j];
-            out.relief_ratio[j] = match (at_stop, force >= 0.0) {
-                (true, _) => 0.0,
-                (false, true) => force / max_n,
-                (false, false) => force / min_n,
-            };
-        }
-        Ok(Prediction {
-            step: out,
-            theta: next,
-            theta_dot: next_rate,
-        })
+        Ok((next, next_rate))
     }
 
     /// Moves the arm to a [`Self::predict`]ion made from its present state.
@@ -310,6 +366,15 @@ impl HydraulicArm {
         self.theta = prediction.theta;
         self.theta_dot = prediction.theta_dot;
     }
+}
+
+/// A step's references and the state's terms, with the torque its flow source wants
+/// before the load ([`HydraulicArm::drive`]): the plant weighs up to three loads per step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmDrive<'t> {
+    terms: &'t ArmTerms,
+    /// M (θ̇_cmd − θ̇) / response + C θ̇ + g + friction (N·m).
+    unloaded_nm: Vector3<f64>,
 }
 
 /// One step's outcome before the arm takes it ([`HydraulicArm::predict`]).
@@ -347,6 +412,38 @@ mod tests {
             b.step_with(&terms, &angle_ref, &rate_ref, &tau, 1e-3)
                 .is_err()
         );
+    }
+
+    #[test]
+    fn one_drive_weighs_any_load_as_a_prediction_does() {
+        let params = MachineParams::embedded_default().unwrap();
+        let mut arm = HydraulicArm::new(&params, ServoParams::default(), Vector3::zeros()).unwrap();
+        let (angle_ref, rate_ref) = (Vector3::new(0.4, -1.5, -0.9), Vector3::new(0.1, 0.0, -0.2));
+        for step in 0..200 {
+            let terms = arm.terms();
+            let drive = arm.drive(&terms, &angle_ref, &rate_ref).unwrap();
+            // Free, loaded, and past relief (the bucket against a wall).
+            for tau in [
+                Vector3::zeros(),
+                Vector3::new(4e4, -2e4, 1e4),
+                Vector3::new(-9e5, 6e5, -4e5),
+            ] {
+                let predicted = arm
+                    .predict(&terms, &angle_ref, &rate_ref, &tau, 1e-3)
+                    .unwrap();
+                assert_eq!(arm.predict_driven(&drive, &tau, 1e-3).unwrap(), predicted);
+                assert_eq!(
+                    arm.rates_driven(&drive, &tau, 1e-3).unwrap(),
+                    predicted.theta_dot,
+                    "step {step}"
+                );
+            }
+            arm.step(&angle_ref, &rate_ref, &Vector3::new(4e4, -2e4, 1e4), 1e-3)
+                .unwrap();
+            // The arm moved on: the drive of its last state is refused.
+            assert!(arm.predict_driven(&drive, &Vector3::zeros(), 1e-3).is_err());
+            assert!(arm.rates_driven(&drive, &Vector3::zeros(), 1e-3).is_err());
+        }
     }
 
     #[test]

@@ -232,6 +232,8 @@ pub struct Plant {
     empty: ArmDynamics,
     /// Joint acceleration low-passed at [`CARRIED_ACCELERATION_HZ`].
     theta_ddot_smooth: Vector3<f64>,
+    /// That low-pass's step and gain (an `exp` per step otherwise).
+    carried_alpha: (f64, f64),
     terrain: Terrain,
     soil: SoilPreset,
     /// The soil's bearing-capacity factors (they depend on its φ alone).
@@ -283,6 +285,7 @@ impl Plant {
             arm,
             empty,
             theta_ddot_smooth: Vector3::zeros(),
+            carried_alpha: (f64::NAN, 0.0),
             terrain,
             soil: soil.clone(),
             bearing: bearing_capacity_factors(soil.internal_friction_rad()),
@@ -634,17 +637,16 @@ impl Plant {
         // Every prediction starts from the same state: one set of terms serves them all,
         // and when the soil's resistance needs no limit, the full prediction is the step.
         let terms = self.arm.terms_at(&posture);
+        let drive = self.arm.drive(&terms, angle_ref, rate_ref)?;
         let mut soil_share = 1.0;
         let mut predicted = None;
         if soil.norm() > 0.0 {
-            let free = self.arm.predict(
-                &terms,
-                angle_ref,
-                rate_ref,
+            let free_rates = self.arm.rates_driven(
+                &drive,
                 &wrench_torque(obstacle, obstacle_moment_nm),
                 dt_s,
             )?;
-            let v_free = tip_velocity_of(&free.theta_dot);
+            let v_free = tip_velocity_of(&free_rates);
             let speed = v_free.norm();
             if speed > 1e-9 {
                 let direction = v_free / speed;
@@ -655,10 +657,8 @@ impl Plant {
                 if assisting > 0.0 {
                     soil -= direction * assisting;
                 }
-                let full = self.arm.predict(
-                    &terms,
-                    angle_ref,
-                    rate_ref,
+                let full = self.arm.predict_driven(
+                    &drive,
                     &wrench_torque(obstacle + soil, obstacle_moment_nm),
                     dt_s,
                 )?;
@@ -685,11 +685,20 @@ impl Plant {
                 self.arm.take(&full);
                 full.step
             }
-            None => self
-                .arm
-                .step_with(&terms, angle_ref, rate_ref, &tau_ext, dt_s)?,
+            None => {
+                let step = self.arm.predict_driven(&drive, &tau_ext, dt_s)?;
+                self.arm.take(&step);
+                step.step
+            }
         };
-        let alpha = 1.0 - (-std::f64::consts::TAU * CARRIED_ACCELERATION_HZ * dt_s).exp();
+        let alpha = match self.carried_alpha {
+            (dt, alpha) if dt == dt_s => alpha,
+            _ => {
+                let alpha = 1.0 - (-std::f64::consts::TAU * CARRIED_ACCELERATION_HZ * dt_s).exp();
+                self.carried_alpha = (dt_s, alpha);
+                alpha
+            }
+        };
         let theta_ddot = (self.arm.theta_dot() - theta_dot) / dt_s;
         self.theta_ddot_smooth += (theta_ddot - self.theta_ddot_smooth) * alpha;
         let at = &terms.dynamics;
