@@ -202,6 +202,53 @@ fn a_lockstep_loop_counts_no_wall_clock_misses_and_an_input_not_started_none() {
 }
 
 #[test]
+fn data_that_arrives_while_a_callback_drains_its_queue_is_never_stranded() {
+    // Within one callback a subscriber's wake-ups are consumed before every other
+    // receive only. Data published during the drain is found by the drain; data published
+    // after its last receive must still wake the loop.
+    let (a, b) = pair("mid-turn");
+    let clock = RealtimeClock;
+    let states = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let mut publisher = a.publisher(&channels::MACHINE_STATE).unwrap();
+    let process = ProcessLoop::new(&b, &clock).unwrap();
+    let on_state = process.on_data(&states).unwrap();
+    // Ticks, for giving up if the data's wake-up was lost.
+    let _tick = process.every(Duration::from_millis(5)).unwrap();
+    publisher.publish(MachineState::default(), 1).unwrap();
+    let (mut stamps, mut data_wakes) = (Vec::new(), 0);
+    let give_up = Instant::now() + Duration::from_secs(2);
+    process
+        .run(|wake| {
+            if Instant::now() > give_up || stamps.len() >= 4 {
+                return Flow::Stop;
+            }
+            if !wake.is(&on_state) {
+                return Flow::Continue;
+            }
+            data_wakes += 1;
+            while let Some(state) = states.receive().unwrap() {
+                stamps.push(state.header.stamp_ns);
+                if state.header.stamp_ns == 1 {
+                    publisher.publish(MachineState::default(), 2).unwrap();
+                }
+            }
+            if data_wakes == 1 {
+                // After the drain's last receive, in the same callback.
+                publisher.publish(MachineState::default(), 3).unwrap();
+            } else if stamps.last() == Some(&3) {
+                publisher.publish(MachineState::default(), 4).unwrap();
+            }
+            if stamps.len() >= 4 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    assert_eq!(stamps, [1, 2, 3, 4], "after {data_wakes} wakes on data");
+}
+
+#[test]
 fn a_loop_publishes_its_heartbeats() {
     let (_a, b) = pair("beats");
     let clock = RealtimeClock;
