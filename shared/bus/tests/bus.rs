@@ -203,9 +203,9 @@ fn a_lockstep_loop_counts_no_wall_clock_misses_and_an_input_not_started_none() {
 
 #[test]
 fn data_that_arrives_while_a_callback_drains_its_queue_is_never_stranded() {
-    // Within one callback a subscriber's wake-ups are consumed before every other
-    // receive only. Data published during the drain is found by the drain; data published
-    // after its last receive must still wake the loop.
+    // A receive consumes its subscriber's pending wake-ups before it looks: data
+    // published during the drain is found by the drain, and data published after its
+    // last receive must still wake the loop.
     let (a, b) = pair("mid-turn");
     let clock = RealtimeClock;
     let states = b.subscriber(&channels::MACHINE_STATE).unwrap();
