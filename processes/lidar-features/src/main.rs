@@ -55,18 +55,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
             return Flow::Continue;
         }
         let result = (|| -> anyhow::Result<()> {
-            // Each scan's features out as soon as they are made: behind a faster input
-            // (a loaded machine) the drain would otherwise publish nothing until it ends.
-            loop {
-                let mut made = None;
-                if !clouds.receive_with(|header, points| {
-                    let mut f = exc_terrain::extract(points, header.header.seq, &config);
-                    f.header.stamp_ns = header.header.stamp_ns;
-                    made = Some(f);
-                })? {
-                    break;
-                }
-                let Some(f) = made else { continue };
+            // Each scan's features out as made: behind a faster input a drain never ends.
+            let mut made = None;
+            while clouds.receive_with(|header, points| {
+                let mut f = exc_terrain::extract(points, header.header.seq, &config);
+                f.header.stamp_ns = header.header.stamp_ns;
+                made = Some(f);
+            })? {
+                let Some(f) = made.take() else { continue };
                 scans += 1;
                 valid += u64::from(f.valid);
                 // Say when the features become invalid (and why) or valid again.
