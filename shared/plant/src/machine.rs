@@ -150,9 +150,8 @@ impl HydraulicArm {
         tau_ext: &Vector3<f64>,
         dt_s: f64,
     ) -> Result<ArmStep, PlantError> {
-        let next = self.predict(terms, angle_ref, rate_ref, tau_ext, dt_s)?;
-        self.take(&next);
-        Ok(next.step)
+        let drive = self.drive(terms, angle_ref, rate_ref)?;
+        self.step_driven(&drive, tau_ext, dt_s)
     }
 
     /// Where [`Self::step_with`] would take the arm, leaving it where it is (the plant
@@ -176,11 +175,7 @@ impl HydraulicArm {
         angle_ref: &Vector3<f64>,
         rate_ref: &Vector3<f64>,
     ) -> Result<ArmDrive<'t>, PlantError> {
-        if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
-            return Err(PlantError::Diverged(
-                "arm step: the terms are of another state".into(),
-            ));
-        }
+        self.check_state(terms)?;
         let theta_dot = self.theta_dot;
         let at = &terms.dynamics;
         let arms = terms.arms;
@@ -197,6 +192,28 @@ impl HydraulicArm {
             + at.gravity
             + at.friction;
         Ok(ArmDrive { terms, unloaded_nm })
+    }
+
+    /// Refuses `terms` of another state than the present one.
+    fn check_state(&self, terms: &ArmTerms) -> Result<(), PlantError> {
+        if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
+            return Err(PlantError::Diverged(
+                "arm step: the terms are of another state".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// [`Self::step_with`] from a [`Self::drive`] of the present state.
+    pub fn step_driven(
+        &mut self,
+        drive: &ArmDrive,
+        tau_ext: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Result<ArmStep, PlantError> {
+        let next = self.predict_driven(drive, tau_ext, dt_s)?;
+        self.take(&next);
+        Ok(next.step)
     }
 
     /// [`Self::predict`] from a [`Self::drive`] of the present state.
@@ -267,11 +284,7 @@ impl HydraulicArm {
         out: &mut ArmStep,
     ) -> Result<(Vector3<f64>, Vector3<f64>), PlantError> {
         let terms = drive.terms;
-        if terms.theta != self.theta || terms.theta_dot != self.theta_dot {
-            return Err(PlantError::Diverged(
-                "arm step: the terms are of another state".into(),
-            ));
-        }
+        self.check_state(terms)?;
         let theta = self.theta;
         let theta_dot = self.theta_dot;
         let at = &terms.dynamics;

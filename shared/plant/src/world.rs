@@ -685,11 +685,7 @@ impl Plant {
                 self.arm.take(&full);
                 full.step
             }
-            None => {
-                let step = self.arm.predict_driven(&drive, &tau_ext, dt_s)?;
-                self.arm.take(&step);
-                step.step
-            }
+            None => self.arm.step_driven(&drive, &tau_ext, dt_s)?,
         };
         let alpha = match self.carried_alpha {
             (dt, alpha) if dt == dt_s => alpha,
