@@ -74,6 +74,10 @@ pub struct Args {
     /// The configuration directory.
     #[arg(long, default_value = "config")]
     config: PathBuf,
+    /// Keep each process's log (stderr) as DIR/FAULT/PROCESS.log (by default they are
+    /// not kept).
+    #[arg(long, value_name = "DIR")]
+    logs: Option<PathBuf>,
 }
 
 /// The faults, by name.
@@ -127,7 +131,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
             .into());
         }
     }
-    let ctx = Matrix::new(&args.config)?;
+    let ctx = Matrix::new(&args.config, args.logs.clone())?;
     let chosen: Vec<&str> = FAULTS
         .iter()
         .copied()
@@ -195,10 +199,12 @@ struct Matrix {
     command_max_age_ns: u64,
     plan_dir: tempfile::TempDir,
     bin_dir: PathBuf,
+    /// Where the processes' logs are kept (`--logs`).
+    logs: Option<PathBuf>,
 }
 
 impl Matrix {
-    fn new(config: &Path) -> anyhow::Result<Self> {
+    fn new(config: &Path, logs: Option<PathBuf>) -> anyhow::Result<Self> {
         let input = |e: String| anyhow::Error::new(InputError(e));
         if !config.is_dir() {
             return Err(input(format!(
@@ -225,6 +231,7 @@ impl Matrix {
             command_max_age_ns: writer.config().command_max_age_ns,
             plan_dir,
             bin_dir,
+            logs,
         })
     }
 
@@ -492,15 +499,30 @@ impl Matrix {
             _log_dir: log_dir,
             step: std::cell::Cell::new(0),
         };
+        let stderr_dir = self.logs.as_ref().map(|d| d.join(fault));
+        if let Some(dir) = &stderr_dir {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create the log folder {}", dir.display()))?;
+        }
         for (name, binary, args) in specs {
             let path = self.bin_dir.join(binary);
+            let stderr = match &stderr_dir {
+                Some(dir) => {
+                    let file = dir.join(format!("{name}.log"));
+                    Stdio::from(
+                        std::fs::File::create(&file)
+                            .with_context(|| format!("cannot create {}", file.display()))?,
+                    )
+                }
+                None => Stdio::null(),
+            };
             let child = Command::new(&path)
                 .args(&args)
                 .env(PREFIX_ENV, &prefix)
                 .env(exc_bus::PROCESS_NAME_ENV, name)
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(stderr)
                 .spawn()
                 .with_context(|| format!("cannot start {}", path.display()))?;
             set.procs.push((name.to_owned(), child));
@@ -588,6 +610,40 @@ impl Row {
         }
         self.detected_ms = seen.detected.map(ms);
         self.safe_ms = seen.safe.map(ms);
+    }
+}
+
+/// Lockstep steps from the first estimate over the limit to the first stop frame at or
+/// after it. The estimates and the frames are read one channel after the other, so a
+/// step's stop frame can be read before the estimate that crossed at that step: every
+/// stop stamp is kept until the crossing is known (matching them as they came once
+/// counted such a stop a step late).
+#[derive(Debug, Default)]
+struct CrossingToStop {
+    crossed_ns: Option<u64>,
+    stops_ns: Vec<u64>,
+}
+
+impl CrossingToStop {
+    fn estimate(&mut self, stamp_ns: u64, over_limit: bool) {
+        if over_limit && self.crossed_ns.is_none() {
+            self.crossed_ns = Some(stamp_ns);
+        }
+    }
+
+    fn stop(&mut self, stamp_ns: u64) {
+        // Only the first stop at or after the crossing matters: once it is in, later ones
+        // need not be kept.
+        if self.steps().is_none() {
+            self.stops_ns.push(stamp_ns);
+        }
+    }
+
+    /// Whole steps (1 ms) from the crossing to its stop, once both are seen.
+    fn steps(&self) -> Option<u64> {
+        let crossed = self.crossed_ns?;
+        let stop = self.stops_ns.iter().copied().find(|&s| s >= crossed)?;
+        Some((stop - crossed) / 1_000_000)
     }
 }
 
@@ -751,21 +807,15 @@ impl FaultSet {
     /// it to the first stop frame.
     fn force_to_stop(&self, limit_n: f64) -> (Seen, Option<u64>) {
         let mut seen = Seen::default();
-        let (mut crossed_ns, mut stop_ns) = (None, None);
+        let mut watch = CrossingToStop::default();
         let deadline = Instant::now() + PATIENCE;
-        while Instant::now() < deadline && (seen.halt.is_none() || stop_ns.is_none()) {
+        while Instant::now() < deadline && (seen.halt.is_none() || watch.steps().is_none()) {
             while let Ok(Some(e)) = self.estimates.receive() {
-                if crossed_ns.is_none() && e.valid && e.force_norm_n > limit_n {
-                    crossed_ns = Some(e.header.stamp_ns);
-                }
+                watch.estimate(e.header.stamp_ns, e.valid && e.force_norm_n > limit_n);
             }
             while let Ok(Some(batch)) = self.to_machine.receive() {
-                if let Some(c) = crossed_ns
-                    && stop_ns.is_none()
-                    && batch.header.stamp_ns >= c
-                    && self.is_stop(&batch)
-                {
-                    stop_ns = Some(batch.header.stamp_ns);
+                if self.is_stop(&batch) {
+                    watch.stop(batch.header.stamp_ns);
                 }
             }
             if seen.halt.is_none() {
@@ -773,8 +823,7 @@ impl FaultSet {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-        let steps = crossed_ns.zip(stop_ns).map(|(c, s)| (s - c) / 1_000_000);
-        (seen, steps)
+        (seen, watch.steps())
     }
 
     /// Frames that follow (not stops) within `window` from now.
@@ -808,5 +857,38 @@ impl FaultSet {
             std::thread::sleep(Duration::from_millis(1));
         }
         (followed, stale)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CrossingToStop;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn a_stop_read_before_the_estimate_of_its_step_is_still_that_step() {
+        let mut w = CrossingToStop::default();
+        // Stop frames of the start (before any lease) are not the answer.
+        w.stop(2 * MS);
+        w.estimate(3 * MS, false);
+        assert_eq!(w.steps(), None);
+        // Step 7's stop frame is read first, its crossing estimate after it.
+        w.stop(7 * MS);
+        w.stop(8 * MS);
+        w.estimate(7 * MS, true);
+        assert_eq!(w.steps(), Some(0));
+        // A later crossing does not move the first.
+        w.estimate(9 * MS, true);
+        assert_eq!(w.steps(), Some(0));
+    }
+
+    #[test]
+    fn a_stop_a_step_after_the_crossing_counts_one() {
+        let mut w = CrossingToStop::default();
+        w.estimate(5 * MS, true);
+        assert_eq!(w.steps(), None);
+        w.stop(6 * MS);
+        assert_eq!(w.steps(), Some(1));
     }
 }
