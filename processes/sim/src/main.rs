@@ -72,7 +72,8 @@ fn simulate(args: &Args) -> anyhow::Result<()> {
         if wake.is_tick() || on_command.as_ref().is_some_and(|t| wake.is(t)) {
             while let Some(batch) = commands.receive()? {
                 let answer = offer.on_answer(batch.header.stamp_ns, sim.stamp_ns());
-                sim.apply_commands(&batch);
+                // Lockstep: a late answer's commands are past (only a stop still holds).
+                sim.apply_answer(&batch, stepped && answer == Answer::Stale);
                 if stepped && answer == Answer::Current {
                     let out = sim.step()?;
                     let stamp_ns = out.truth.header.stamp_ns;

@@ -110,7 +110,8 @@ pub enum Answer {
     /// It answers the current step: step the machine and publish the next one.
     Current,
     /// It answers an earlier step (a re-offer answered twice, a late process): the
-    /// command still applies, but the machine does not step on it.
+    /// machine does not step on it, and of its frames only a stop still applies (its
+    /// commands are past: taking them would make a run depend on when a re-offer came).
     Stale,
 }
 

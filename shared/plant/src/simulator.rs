@@ -283,6 +283,37 @@ impl Simulator {
         accepted
     }
 
+    /// Takes an answer's frames: [`Self::apply_commands`], or if `late`, an answer to a
+    /// step the machine has stepped past (lockstep: such as the second answer to a
+    /// re-offered step), [`Self::apply_late_commands`].
+    pub fn apply_answer(&mut self, batch: &CanFrameBatch, late: bool) -> usize {
+        if late {
+            self.apply_late_commands(batch)
+        } else {
+            self.apply_commands(batch)
+        }
+    }
+
+    /// Takes a late answer's frames (an answer to a step the machine has stepped past): a
+    /// stop in it still holds the arm, but its commands are past. Taken, one would set the
+    /// reference back a step and, with it, the next command's feed-forward rate, and a
+    /// lockstep run would depend on when a re-offer happened. Returns how many stop frames
+    /// held the arm.
+    pub fn apply_late_commands(&mut self, batch: &CanFrameBatch) -> usize {
+        let mut stops = 0;
+        for frame in batch.frames.as_slice() {
+            let decoded = self.dbc.decode(frame).ok();
+            let Some((_, enable)) = decoded.and_then(|d| self.commands.decode(&d)) else {
+                continue;
+            };
+            if !excavator::is_enabled(enable) {
+                self.hold();
+                stops += 1;
+            }
+        }
+        stops
+    }
+
     /// One millisecond of machine time.
     pub fn step(&mut self) -> Result<&SimOutput, PlantError> {
         // The machine's valve controller stops on missing commands, as on a CAN bus whose
@@ -498,6 +529,61 @@ mod tests {
             last_force = arm.cylinder_force_n[0];
         }
         (worst, at_relief, jump)
+    }
+
+    fn batch_of(frame: exc_messages::CanFrame) -> CanFrameBatch {
+        let mut batch = CanFrameBatch::default();
+        batch.frames.push(frame).unwrap();
+        batch
+    }
+
+    /// Lockstep answers step k − 1 again after step k (a re-offer answered twice):
+    /// taken as a command it set the reference back a step and doubled the next step's
+    /// feed-forward rate, so a run depended on when a re-offer happened.
+    #[test]
+    fn a_late_answer_to_a_past_step_leaves_the_run_as_it_was() {
+        let (mut plain, mut late) = (free_air_sim(), free_air_sim());
+        let mut taken = free_air_sim();
+        let encoder = crate::open_loop::CommandEncoder::new(&plain.dbc).unwrap();
+        let start = plain.plant().truth().theta;
+        let reference = |k: usize| start + Vector3::new(0.1, -0.1, 0.2) * (k as f64 * STEP_S);
+        for k in 0..400 {
+            let answer = batch_of(encoder.follow(&reference(k), k).unwrap());
+            for sim in [&mut plain, &mut late, &mut taken] {
+                sim.apply_commands(&answer);
+                sim.step().unwrap();
+            }
+            if k % 50 == 7 {
+                // Step k − 1's answer once more, after the machine stepped on step k's.
+                let again = batch_of(encoder.follow(&reference(k - 1), k - 1).unwrap());
+                assert_eq!(late.apply_late_commands(&again), 0);
+                taken.apply_commands(&again);
+            }
+        }
+        assert_eq!(late.plant().truth(), plain.plant().truth());
+        assert_eq!(late.output().frames, plain.output().frames);
+        // The test can tell: taking the late answer as a command changes the run.
+        assert_ne!(taken.plant().truth(), plain.plant().truth());
+    }
+
+    #[test]
+    fn a_late_stop_still_holds_the_arm() {
+        let mut sim = free_air_sim();
+        let encoder = crate::open_loop::CommandEncoder::new(&sim.dbc).unwrap();
+        let start = sim.plant().truth().theta;
+        for k in 0..100 {
+            let reference = start + Vector3::new(0.2, 0.0, 0.0) * (k as f64 * STEP_S);
+            sim.apply_commands(&batch_of(encoder.follow(&reference, k).unwrap()));
+            sim.step().unwrap();
+        }
+        let stop = encoder.frame(&start, excavator::ENABLE_STOP, 100).unwrap();
+        assert_eq!(sim.apply_late_commands(&batch_of(stop)), 1);
+        let held = sim.plant().truth().theta;
+        for _ in 0..200 {
+            sim.step().unwrap();
+        }
+        let moved = (sim.plant().truth().theta - held).norm();
+        assert!(moved < 0.01, "the arm moved {moved} rad after the stop");
     }
 
     #[test]
