@@ -73,6 +73,9 @@ pub struct LoopStats {
     /// The worst lateness behind the overruns and misses (ns): a tick's delay past its
     /// schedule, or the longest silence of an input that missed its deadline.
     pub worst_late_ns: u64,
+    /// Inputs found waiting at a timer's wake-up with no wake-up of their own: a lost
+    /// notification, taken at once (see [`ProcessLoop::run`]).
+    pub found_unwoken: u64,
 }
 
 /// Something attached to the loop: data on a subscriber (optionally with a deadline) or an
@@ -186,7 +189,8 @@ pub struct ProcessLoop<'a> {
     last_event_ns: Cell<u64>,
     /// Lockstep with [`LOCKSTEP_POLL_ENV`] `on`.
     lockstep_polls: bool,
-    /// Every data trigger's queue and arrival cell, for a polling lockstep loop.
+    /// Every data trigger's queue and arrival cell: looked at after each timer's wake-up
+    /// (a lost notification), and between turns by a polling lockstep loop.
     probes: RefCell<Vec<(Rc<dyn Probe>, Arrival)>>,
 }
 
@@ -314,11 +318,9 @@ impl<'a> ProcessLoop<'a> {
         Ok(self.probed(Trigger::new(guard, None).probing(subscriber.probe())))
     }
 
-    /// `trigger`, its queue noted for a polling lockstep loop.
+    /// `trigger`, its queue noted (see [`Self::probes`](ProcessLoop)).
     fn probed<'w, 's>(&self, trigger: Trigger<'w, 's>) -> Trigger<'w, 's> {
-        if self.lockstep_polls
-            && let Some(probe) = &trigger.probe
-        {
+        if let Some(probe) = &trigger.probe {
             self.probes
                 .borrow_mut()
                 .push((probe.clone(), trigger.arrival.clone()));
@@ -451,7 +453,9 @@ impl<'a> ProcessLoop<'a> {
         }
     }
 
-    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant) {
+    /// Counts a wake-up by `id`; true if it was a timer's (an interval or a missed
+    /// deadline), not data.
+    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant) -> bool {
         let mut stats = self.stats.get();
         stats.wakeups += 1;
         let counted = !self.machine_paced;
@@ -470,10 +474,38 @@ impl<'a> ProcessLoop<'a> {
             stats.worst_late_ns = stats.worst_late_ns.max(silence);
         }
         // Housekeeping intervals (`every`) have no deadline: a late one is no overrun.
-        if self.ticks.borrow().iter().any(|tick| tick.id == *id) {
-            stats.ticks += 1;
-        }
+        let tick = self.ticks.borrow().iter().any(|tick| tick.id == *id);
+        stats.ticks += u64::from(tick);
         self.stats.set(stats);
+        tick || self.deadlines.borrow().iter().any(|(d, _)| d == id)
+    }
+
+    /// After a timer's wake-up: a wake for every input with data waiting. Its own wake-up
+    /// normally follows, but iceoryx2 0.10's event can lose it for good: a notification
+    /// racing the listener's own `try_wait` can leave the listener marked notified with
+    /// no datagram in its socket, and notifiers send none while it is marked, so that
+    /// input would never wake the loop again (seen: a lockstep driver that stopped
+    /// hearing the supervisor's leases and stopped every step after it, in about one
+    /// fault-matrix set in 150 of a build that consumed wake-ups at every other receive;
+    /// a receive that consumes them heals the mark, so consuming at every receive made it
+    /// rare, not impossible). Receiving consumes the mark; data whose wake-up is merely on
+    /// its way is taken a little early, and that wake-up finds nothing new.
+    fn sweep(&self, on_wake: &mut impl FnMut(&Wake) -> Flow) -> Flow {
+        for i in 0..self.probes.borrow().len() {
+            let waiting = {
+                let probes = self.probes.borrow();
+                let (probe, arrival) = &probes[i];
+                probe.has_data().then(|| arrival.clone())
+            };
+            let Some(arrival) = waiting else { continue };
+            let mut stats = self.stats.get();
+            stats.found_unwoken += 1;
+            self.stats.set(stats);
+            if self.found(arrival, monotonic_ns(), &mut *on_wake) == Flow::Stop {
+                return Flow::Stop;
+            }
+        }
+        Flow::Continue
     }
 
     /// [`Self::run`] for a callback that can fail: the first error stops the loop and is
@@ -534,6 +566,8 @@ impl<'a> ProcessLoop<'a> {
         self.beat(ProcessState::Running);
         let mut stop = false;
         let mut idle_spins = 0u32;
+        // A timer woke the loop in this round: look for inputs that lost their wake-up.
+        let timer_woke = Cell::new(false);
         while !stop && !shutdown::requested() {
             let now_ns = monotonic_ns();
             let timeout = match &prediction {
@@ -604,6 +638,7 @@ impl<'a> ProcessLoop<'a> {
                         }
                         if id.has_event_from(&heartbeat) {
                             self.beat(ProcessState::Running);
+                            timer_woke.set(true);
                             return CallbackProgression::Continue;
                         }
                         let wake = match (&cycle, &self.cycle) {
@@ -612,6 +647,7 @@ impl<'a> ProcessLoop<'a> {
                                 if periods == 0 {
                                     return CallbackProgression::Continue;
                                 }
+                                timer_woke.set(true);
                                 let mut stats = self.stats.get();
                                 stats.wakeups += 1;
                                 stats.ticks += 1;
@@ -631,7 +667,9 @@ impl<'a> ProcessLoop<'a> {
                             _ => {
                                 // Data (not the loop's own ticks) keeps a lockstep loop polling.
                                 self.last_event_ns.set(at_ns);
-                                self.account(&id, now);
+                                if self.account(&id, now) {
+                                    timer_woke.set(true);
+                                }
                                 Wake {
                                     id: Some(id),
                                     polled: None,
@@ -648,8 +686,18 @@ impl<'a> ProcessLoop<'a> {
                     timeout,
                 )
                 .map_err(|e| BusError::Loop(format!("{e:?}")))?;
+            if timer_woke.take() && !stop {
+                stop = self.sweep(&mut on_wake) == Flow::Stop;
+            }
         }
         self.beat(ProcessState::Stopping);
-        Ok(self.stats.get())
+        let stats = self.stats.get();
+        if stats.found_unwoken > 0 {
+            tracing::info!(
+                found_unwoken = stats.found_unwoken,
+                "inputs found waiting at a timer's wake-up, not by their own"
+            );
+        }
+        Ok(stats)
     }
 }

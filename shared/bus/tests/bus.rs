@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 use exc_bus::{Bus, Flow, LockstepClock, ProcessLoop, RealtimeClock, Replay, ServicePrefix};
 use exc_messages::channels::{self, Channel};
 use exc_messages::{
-    Heartbeat, LidarPoint, MachineState, Message, PointCloudHeader, ProcessState, Validity,
-    with_message_type,
+    EnableLease, Heartbeat, LidarPoint, MachineState, Message, PointCloudHeader, ProcessState,
+    Validity, with_message_type,
 };
 
 fn unique_prefix(test: &str) -> ServicePrefix {
@@ -246,6 +246,48 @@ fn data_that_arrives_while_a_callback_drains_its_queue_is_never_stranded() {
         })
         .unwrap();
     assert_eq!(stamps, [1, 2, 3, 4], "after {data_wakes} wakes on data");
+}
+
+/// iceoryx2 0.10's event can lose a wake-up for good (a notification racing the
+/// listener's own `try_wait` leaves it marked notified with nothing in its socket, and no
+/// notifier sends again while it is marked). Modelled here by taking the wake-up away:
+/// the data waits in its queue with nothing to wake the loop, and the next tick finds it.
+#[test]
+fn data_whose_wake_up_was_lost_is_found_at_the_next_tick() {
+    let (a, b) = pair("lost-wake");
+    let clock = RealtimeClock;
+    let leases = b.subscriber(&channels::ENABLE_LEASE).unwrap();
+    let mut publisher = a.publisher(&channels::ENABLE_LEASE).unwrap();
+    let process = ProcessLoop::new(&b, &clock)
+        .unwrap()
+        .with_period(Duration::from_millis(1))
+        .unwrap();
+    let on_lease = process.on_data(&leases).unwrap();
+    publisher.publish(EnableLease::default(), 7).unwrap();
+    assert!(
+        leases.listener().try_wait(|_| {}).unwrap() > 0,
+        "its wake-up, taken"
+    );
+    let (mut got, mut ticks) = (None, 0);
+    let stats = process
+        .run(|wake| {
+            ticks += u32::from(wake.is_tick());
+            if wake.is(&on_lease)
+                && let Some(lease) = leases.receive().unwrap()
+            {
+                got = Some(lease.header.stamp_ns);
+            }
+            // Two seconds of ticks at most.
+            if got.is_some() || ticks > 2000 {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    assert_eq!(got, Some(7), "after {ticks} ticks");
+    assert_eq!(stats.found_unwoken, 1);
+    assert!(ticks <= 2, "found after {ticks} ticks");
 }
 
 #[test]
