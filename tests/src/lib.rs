@@ -87,7 +87,7 @@ impl Proc {
     }
 
     fn start_with(binary: &Path, args: &[&str], prefix: &str, stdout: Stdio) -> Self {
-        let child = Command::new(binary)
+        let child = exc_bus::without_inherited_fds(&mut Command::new(binary))
             .args(args)
             .env(exc_messages::channels::PREFIX_ENV, prefix)
             .env_remove(exc_bus::PROCESS_NAME_ENV)

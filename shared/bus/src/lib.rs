@@ -15,6 +15,7 @@
 //!   ([`LOCKSTEP_POLL_ENV`]). Its cycle period runs on a kernel timer
 //!   ([`PeriodicTimer`]), because iceoryx2 intervals have millisecond resolution.
 //! * [`DeathWatch`] — critical processes' deaths as a WaitSet event (pidfd).
+//! * [`without_inherited_fds`] — children start without their parent's iceoryx2 files.
 //! * [`Clock`] — `realtime` (CLOCK_MONOTONIC, shared by every process on the machine) or
 //!   `lockstep` (time is what the simulator's step says it is). Components never read a
 //!   clock; processes pass them stamps.
@@ -51,6 +52,7 @@ mod pubsub;
 pub mod realtime;
 mod run;
 pub mod shutdown;
+mod spawn;
 mod timer;
 
 pub use any::{AnySubscriber, LiveService, drain_all};
@@ -63,6 +65,7 @@ pub use node::{Bus, PROCESS_NAME_ENV, ROOT_ENV, Replay};
 pub use predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
 pub use pubsub::{CloudPublisher, CloudSubscriber, Publisher, SeqTracker, Subscriber};
 pub use run::{Flow, LOCKSTEP_POLL_ENV, LoopStats, ProcessLoop, Trigger, Wake};
+pub use spawn::without_inherited_fds;
 pub use timer::{PeriodicTimer, WakeTimer};
 
 pub use exc_messages::channels::{Channel, ServicePrefix};

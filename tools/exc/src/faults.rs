@@ -516,7 +516,7 @@ impl Matrix {
                 }
                 None => Stdio::null(),
             };
-            let child = Command::new(&path)
+            let child = exc_bus::without_inherited_fds(&mut Command::new(&path))
                 .args(&args)
                 .env(PREFIX_ENV, &prefix)
                 .env(exc_bus::PROCESS_NAME_ENV, name)

@@ -350,7 +350,7 @@ fn spawn(process: &Resolved, prefix: &str) -> std::io::Result<Child> {
             Ok(())
         });
     }
-    let mut child = command.spawn()?;
+    let mut child = exc_bus::without_inherited_fds(&mut command).spawn()?;
     if let Some(out) = child.stdout.take() {
         forward(process.spec.name.clone(), out, false);
     }

@@ -313,7 +313,7 @@ impl Peer {
     fn spawn(transport: Transport, endpoint: &str, count: u64) -> anyhow::Result<Self> {
         let exe =
             std::env::current_exe().context("cannot find the exc binary to start the receiver")?;
-        let mut child = Command::new(&exe)
+        let mut child = exc_bus::without_inherited_fds(&mut Command::new(&exe))
             .args([
                 "bench-peer",
                 "--transport",

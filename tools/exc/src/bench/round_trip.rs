@@ -188,7 +188,7 @@ fn measure(seconds: f64, predictive: Option<PredictiveWait>) -> anyhow::Result<M
         command.args(["--predictive-wait", &wait.to_string()]);
     }
     let controller = Controller(
-        command
+        exc_bus::without_inherited_fds(&mut command)
             .env(channels::PREFIX_ENV, &prefix_text)
             .stdout(Stdio::null())
             .spawn()

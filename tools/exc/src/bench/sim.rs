@@ -103,7 +103,7 @@ fn lockstep_speedup(config: &SimConfig, replay: &Replay) -> anyhow::Result<f64> 
     let bus = Bus::with_prefix("bench-commander", ServicePrefix::new(&prefix)?)?;
     let frames = bus.subscriber(&channels::CAN_FROM_MACHINE)?;
     let mut commands = bus.publisher(&channels::CAN_TO_MACHINE)?;
-    let mut child = std::process::Command::new(&sim_binary)
+    let mut child = exc_bus::without_inherited_fds(&mut std::process::Command::new(&sim_binary))
         .args([
             "--clock",
             "lockstep",
