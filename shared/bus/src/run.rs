@@ -114,6 +114,18 @@ struct InputWatch {
     seen: Cell<bool>,
     /// When the current silence began (the last data), while misses run.
     silent_since: Cell<Option<Instant>>,
+    /// When the loop last took data from it (CLOCK_MONOTONIC ns).
+    last_data_ns: Cell<u64>,
+}
+
+impl InputWatch {
+    /// True if data was taken within the deadline before `at_ns`: the WaitSet's deadline
+    /// timer restarts only on a wake-up it sees itself, so data found by looking (the sweep
+    /// after a timer, a predictive poll) would otherwise end in a miss that never was.
+    fn heard_within_deadline(&self, at_ns: u64) -> bool {
+        self.seen.get()
+            && at_ns.saturating_sub(self.last_data_ns.get()) < self.deadline.as_nanos() as u64
+    }
 }
 
 /// Why the loop woke up; passed to the callback once per cause.
@@ -142,6 +154,7 @@ impl Wake {
             if let Some(input) = &trigger.input {
                 input.seen.set(true);
                 input.silent_since.set(None);
+                input.last_data_ns.set(self.at_ns);
             }
         }
         hit
@@ -152,6 +165,10 @@ impl Wake {
         self.id
             .as_ref()
             .is_some_and(|id| id.has_missed_deadline(&trigger.guard))
+            && !trigger
+                .input
+                .as_ref()
+                .is_some_and(|input| input.heard_within_deadline(self.at_ns))
     }
 
     /// True for the loop's cycle tick (see [`ProcessLoop::with_period`]).
@@ -364,6 +381,7 @@ impl<'a> ProcessLoop<'a> {
             deadline,
             seen: Cell::new(false),
             silent_since: Cell::new(None),
+            last_data_ns: Cell::new(0),
         });
         let id = WaitSetAttachmentId::from_guard(&guard);
         self.deadlines.borrow_mut().push((id, input.clone()));
@@ -455,7 +473,7 @@ impl<'a> ProcessLoop<'a> {
 
     /// Counts a wake-up by `id`; true if it was a timer's (an interval or a missed
     /// deadline), not data.
-    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant) -> bool {
+    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant, at_ns: u64) -> bool {
         let mut stats = self.stats.get();
         stats.wakeups += 1;
         let counted = !self.machine_paced;
@@ -463,7 +481,7 @@ impl<'a> ProcessLoop<'a> {
         // a notification, seen by `Wake::is`). Misses before the input's first data are
         // the input not started yet; while no data comes, a miss fires every deadline.
         for (_, input) in self.deadlines.borrow().iter().filter(|(d, _)| d == id) {
-            if !input.seen.get() || !counted {
+            if !input.seen.get() || !counted || input.heard_within_deadline(at_ns) {
                 continue;
             }
             stats.deadline_misses += 1;
@@ -667,7 +685,7 @@ impl<'a> ProcessLoop<'a> {
                             _ => {
                                 // Data (not the loop's own ticks) keeps a lockstep loop polling.
                                 self.last_event_ns.set(at_ns);
-                                if self.account(&id, now) {
+                                if self.account(&id, now, at_ns) {
                                     timer_woke.set(true);
                                 }
                                 Wake {

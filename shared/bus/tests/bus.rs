@@ -290,6 +290,56 @@ fn data_whose_wake_up_was_lost_is_found_at_the_next_tick() {
     assert!(ticks <= 2, "found after {ticks} ticks");
 }
 
+/// Data found by looking (here: its wake-up taken away, so the sweep after each tick finds
+/// it) is data for its input's deadline, which the WaitSet restarts only on a wake-up it
+/// sees: no miss while it comes every millisecond, misses again once it stops.
+#[test]
+fn data_found_by_the_sweep_meets_its_deadline() {
+    let (a, b) = pair("sweep-deadline");
+    let clock = RealtimeClock;
+    let states = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let mut publisher = a.publisher(&channels::MACHINE_STATE).unwrap();
+    let process = ProcessLoop::new(&b, &clock)
+        .unwrap()
+        .with_period(Duration::from_millis(1))
+        .unwrap();
+    let on_state = process
+        .on_data_within(&states, Duration::from_millis(20))
+        .unwrap();
+    let (stream, end) = (Duration::from_millis(150), Duration::from_millis(220));
+    let start = Instant::now();
+    let (mut sent, mut got) = (0u64, 0u64);
+    let mut misses_while_streaming = None;
+    let stats = process
+        .run(|wake| {
+            let elapsed = start.elapsed();
+            if wake.is_tick() && elapsed < stream {
+                publisher.publish(MachineState::default(), sent).unwrap();
+                sent += 1;
+                states.listener().try_wait(|_| {}).unwrap();
+            }
+            if wake.is(&on_state) {
+                got += states.drain(|_| {}).unwrap();
+            }
+            if elapsed >= stream && misses_while_streaming.is_none() {
+                misses_while_streaming = Some(process.stats().deadline_misses);
+            }
+            if elapsed > end {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    assert_eq!(got, sent, "every state found");
+    assert!(stats.found_unwoken >= sent, "found by the sweep: {stats:?}");
+    assert_eq!(misses_while_streaming, Some(0), "{stats:?}");
+    assert!(
+        stats.deadline_misses > 0,
+        "the silence after it is a miss: {stats:?}"
+    );
+}
+
 #[test]
 fn a_loop_publishes_its_heartbeats() {
     let (_a, b) = pair("beats");
@@ -585,14 +635,19 @@ fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
     let _check = process.every(Duration::from_millis(1)).unwrap();
     let (mut got, mut wakes) = (0u64, 0u64);
     let mut last_at = None;
+    // Misses when the last state came: a silence after the stream is one.
+    let mut misses_while_streaming = None;
     process
         .run(|wake| {
             if wake.is(&on_state) {
                 wakes += 1;
                 got += states.drain(|_| {}).unwrap();
                 last_at = Some(Instant::now());
+                if got == sent_states && misses_while_streaming.is_none() {
+                    misses_while_streaming = Some(process.stats().deadline_misses);
+                }
             }
-            // Stopped 2 ms after the last state: within its 5 ms deadline.
+            // Stopped 2 ms after the last state (or wake-up).
             let stream_over = got == sent_states
                 && last_at.is_some_and(|t| t.elapsed() > Duration::from_millis(2));
             if stream_over || last_at.is_some_and(|t| t.elapsed() > Duration::from_secs(2)) {
@@ -612,8 +667,9 @@ fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
         "{wakes} wakes for {sent_states} states"
     );
     assert_eq!(
-        process.stats().deadline_misses,
-        0,
-        "no deadline missed while the stream ran: {stats:?}, {wakes} wakes"
+        misses_while_streaming,
+        Some(0),
+        "no deadline missed while the stream ran: {stats:?}, {:?}, {wakes} wakes",
+        process.stats()
     );
 }
