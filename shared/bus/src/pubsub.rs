@@ -153,6 +153,26 @@ impl<T: Message> Publisher<T> {
     }
 }
 
+thread_local! {
+    /// The [`crate::ProcessLoop`] callback running on this thread (0: none): within one
+    /// callback a subscriber's wake-ups are consumed before every other receive.
+    static TURN: Cell<u64> = const { Cell::new(0) };
+    /// The number the next turn gets.
+    static NEXT_TURN: Cell<u64> = const { Cell::new(1) };
+}
+
+/// Runs `f` as one turn of a loop: receives within it consume their subscriber's pending
+/// wake-ups only every other time. (Leaving a wake-up pending is always safe — the loop
+/// wakes once more and finds nothing new — and a `while let Some(m) = s.receive()` loop
+/// no longer asks the kernel again, for nothing, before the receive that ends it.)
+pub(crate) fn in_turn<R>(f: impl FnOnce() -> R) -> R {
+    let turn = NEXT_TURN.replace(NEXT_TURN.get() + 1);
+    let outer = TURN.replace(turn);
+    let result = f();
+    TURN.set(outer);
+    result
+}
+
 /// What every subscriber holds: the data port, the wake-up port, and the loss count.
 struct Inbox<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std::fmt::Debug>
 {
@@ -162,6 +182,10 @@ struct Inbox<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySen
     tracker: RefCell<SeqTracker>,
     /// Wake-ups are left for the WaitSet while set ([`Probe::defer_wakeups`]).
     wakeups_deferred: Cell<bool>,
+    /// The turn ([`in_turn`]) whose wake-ups were consumed last, and whether the next
+    /// receive in it may leave them.
+    cleared_in_turn: Cell<u64>,
+    may_skip: Cell<bool>,
 }
 
 impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std::fmt::Debug>
@@ -190,6 +214,8 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
             service: service.to_owned(),
             tracker: RefCell::new(SeqTracker::default()),
             wakeups_deferred: Cell::new(false),
+            cleared_in_turn: Cell::new(0),
+            may_skip: Cell::new(false),
         })
     }
 
@@ -197,10 +223,19 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
     /// this point belongs to data the receive may not see, and will wake the loop again.
     /// Not while deferred: the loop found the data by looking, and the wake-up is left
     /// for the WaitSet (which then wakes once more and finds nothing new).
+    /// Within a loop's turn ([`in_turn`]) every other receive leaves them: the one that
+    /// ends a drain asks the kernel for nothing, and a drain that never ends (its input
+    /// faster than its work) still consumes them, so they cannot pile up.
     fn clear_wakeups(&self) {
-        if !self.wakeups_deferred.get() {
-            let _ = self.listener.try_wait(|_| {});
+        if self.wakeups_deferred.get() {
+            return;
         }
+        let turn = TURN.get();
+        if turn != 0 && self.cleared_in_turn.replace(turn) == turn && self.may_skip.replace(false) {
+            return;
+        }
+        self.may_skip.set(true);
+        let _ = self.listener.try_wait(|_| {});
     }
 
     fn receive_error(&self, error: impl std::fmt::Debug) -> BusError {

@@ -10,7 +10,7 @@ use exc_messages::channels;
 use exc_messages::{Heartbeat, Message, ProcessState};
 
 use crate::predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
-use crate::pubsub::{CloudSubscriber, Probe, Publisher, Subscriber};
+use crate::pubsub::{CloudSubscriber, Probe, Publisher, Subscriber, in_turn};
 use crate::timer::WakeTimer;
 use crate::{Bus, BusError, Clock, DeathWatch, PeriodicTimer, monotonic_ns, shutdown};
 
@@ -551,10 +551,12 @@ impl<'a> ProcessLoop<'a> {
         let mut stats = self.stats.get();
         stats.wakeups += 1;
         self.stats.set(stats);
-        on_wake(&Wake {
-            id: None,
-            polled: Some(arrival),
-            at_ns,
+        in_turn(|| {
+            on_wake(&Wake {
+                id: None,
+                polled: Some(arrival),
+                at_ns,
+            })
         })
     }
 
@@ -695,7 +697,7 @@ impl<'a> ProcessLoop<'a> {
                                 }
                             }
                         };
-                        if on_wake(&wake) == Flow::Stop {
+                        if in_turn(|| on_wake(&wake)) == Flow::Stop {
                             stop = true;
                             return CallbackProgression::Stop;
                         }
