@@ -11,7 +11,7 @@
 //! |---|---|---|
 //! | kill -9 controller / planner / sensor driver | halt `process_dead` naming it, stop frame (none without a driver: the machine is not stepped) | `lease_ns` from the kill (wall) |
 //! | kill -9 supervisor (real time) | no halt can be said; the lease lapses and the driver sends stop frames | `lease_ns` + 2 ms (the driver's tick, this watcher's poll) from the kill (wall) |
-//! | kill -9 supervisor (lockstep) | the driver waits for a lease judging the step, then stops it and every later unjudged step; at most the step judged before the kill is followed | `LEASE_WAIT_NS` (350 ms) + 5 ms from the kill (wall) |
+//! | kill -9 supervisor (lockstep) | the driver waits for a lease judging the step, then stops it and every later unjudged step; at most the step judged before the kill is followed | `LEASE_WAIT_NS` (350 ms) + 10 ms from the kill (wall) |
 //! | kill -9 recorder | nothing stops: the recorder is not critical | — |
 //! | pressure checksums wrong, IMU counters out of sequence, sensors silent | halt `invalid_data`, stop frame | [`SENSOR_FAULT_TO_SAFE_S`] of machine time |
 //! | estimated force over a lowered limit | halt `force_overload`, stop frame at the step the estimate crossed | 0 steps |
@@ -51,8 +51,11 @@ const LOWERED_FORCE_LIMIT_N: f64 = 100e3;
 const LEASE_LAPSE_SLACK: Duration = Duration::from_millis(2);
 
 /// Lockstep supervisor death: the lease wait's start (a step after the kill), the
-/// driver's tick and the watcher's poll (estimate: 0.1–0.5 ms a step here, 1 ms each).
-const LEASE_WAIT_SLACK: Duration = Duration::from_millis(5);
+/// driver's tick and the watcher's poll (estimate: 0.1–0.5 ms a step here, 1 ms each),
+/// and the scheduler: a lockstep set asks for no real-time priority, and with both cores
+/// busy (a release build beside it) 15 sets took 348.6–355.2 ms from the kill (5 ms of
+/// slack failed once).
+const LEASE_WAIT_SLACK: Duration = Duration::from_millis(10);
 /// How long the frames after a halt are watched: each must be a stop.
 const AFTER_HALT: Duration = Duration::from_millis(50);
 /// How long a freeze lasts.
