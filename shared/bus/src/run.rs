@@ -2,7 +2,7 @@
 
 use std::cell::{Cell, OnceCell, RefCell};
 use std::rc::Rc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use iceoryx2::prelude::*;
 
@@ -112,8 +112,6 @@ struct InputWatch {
     deadline: Duration,
     /// Data arrived once: misses before the first data are the input not started yet.
     seen: Cell<bool>,
-    /// When the current silence began (the last data), while misses run.
-    silent_since: Cell<Option<Instant>>,
     /// When the loop last took data from it (CLOCK_MONOTONIC ns).
     last_data_ns: Cell<u64>,
 }
@@ -153,7 +151,6 @@ impl Wake {
             trigger.arrival.set(Some(self.at_ns));
             if let Some(input) = &trigger.input {
                 input.seen.set(true);
-                input.silent_since.set(None);
                 input.last_data_ns.set(self.at_ns);
             }
         }
@@ -380,7 +377,6 @@ impl<'a> ProcessLoop<'a> {
         let input = Rc::new(InputWatch {
             deadline,
             seen: Cell::new(false),
-            silent_since: Cell::new(None),
             last_data_ns: Cell::new(0),
         });
         let id = WaitSetAttachmentId::from_guard(&guard);
@@ -473,7 +469,7 @@ impl<'a> ProcessLoop<'a> {
 
     /// Counts a wake-up by `id`; true if it was a timer's (an interval or a missed
     /// deadline), not data.
-    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, now: Instant, at_ns: u64) -> bool {
+    fn account(&self, id: &WaitSetAttachmentId<ipc::Service>, at_ns: u64) -> bool {
         let mut stats = self.stats.get();
         stats.wakeups += 1;
         let counted = !self.machine_paced;
@@ -485,10 +481,7 @@ impl<'a> ProcessLoop<'a> {
                 continue;
             }
             stats.deadline_misses += 1;
-            let started = now.checked_sub(input.deadline).unwrap_or(now);
-            let since = input.silent_since.get().unwrap_or(started);
-            input.silent_since.set(Some(since));
-            let silence = now.duration_since(since).as_nanos() as u64;
+            let silence = at_ns.saturating_sub(input.last_data_ns.get());
             stats.worst_late_ns = stats.worst_late_ns.max(silence);
         }
         // Housekeeping intervals (`every`) have no deadline: a late one is no overrun.
@@ -647,7 +640,6 @@ impl<'a> ProcessLoop<'a> {
             self.waitset
                 .wait_and_process_once_with_timeout(
                     |id| {
-                        let now = Instant::now();
                         let at_ns = monotonic_ns();
                         if let Some((p, guard)) = &prediction
                             && id.has_event_from(guard)
@@ -687,7 +679,7 @@ impl<'a> ProcessLoop<'a> {
                             _ => {
                                 // Data (not the loop's own ticks) keeps a lockstep loop polling.
                                 self.last_event_ns.set(at_ns);
-                                if self.account(&id, now, at_ns) {
+                                if self.account(&id, at_ns) {
                                     timer_woke.set(true);
                                 }
                                 Wake {
