@@ -5,7 +5,8 @@ subprotocol, collects the advertised channels, subscribes to a few, decodes thei
 messages, sends a malformed message and reads the server's answer, then opens a second
 client that subscribes to everything and never reads (a stalled viewer) while the first
 goes on receiving. Prints JSON: {"channels": {topic: {...}}, "received": {topic: n},
-"samples": {topic: message}, "after_garbage": status, "received_while_stalled": n}.
+"samples": {topic: message}, "after_garbage": status, "received_while_stalled": n,
+"resubscribed": [topic refused as unknown at first]}.
 
 foxglove_client.py PORT --stall SECONDS: only the stalled viewer — subscribes to every
 channel, then reads nothing for SECONDS (or until the server goes away). Prints JSON:
@@ -63,8 +64,16 @@ async def main(port):
         raise SystemExit(f"not advertised: {missing} (advertised: {sorted(channels)})")
     subscriptions = {i + 1: channels[t]["id"] for i, t in enumerate(WANTED)}
     topic_of = {i + 1: t for i, t in enumerate(WANTED)}
-    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-        {"id": sub, "channelId": chan} for sub, chan in subscriptions.items()]}))
+
+    async def subscribe(subs):
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": sub, "channelId": subscriptions[sub]} for sub in subs]}))
+
+    await subscribe(subscriptions)
+    # foxglove 0.30.3's server sends a channel's advertisement before it files the channel
+    # as advertised to the client: a subscribe that answers the advertisement at once can
+    # be refused as "Unknown channel ID: N" (seen on a loaded machine). A client asks again.
+    resubscribed = []
     received = {t: 0 for t in WANTED}
     samples = {}
 
@@ -84,7 +93,16 @@ async def main(port):
                     received[topic] += 1
                     samples.setdefault(topic, json.loads(message[13:]))
             elif isinstance(message, str):
-                texts.append(json.loads(message))
+                text = json.loads(message)
+                refused = text.get("message", "") if text.get("op") == "status" else ""
+                if refused.startswith("Unknown channel ID: "):
+                    channel = int(refused.rsplit(" ", 1)[1])
+                    subs = [sub for sub, chan in subscriptions.items() if chan == channel]
+                    resubscribed.extend(topic_of[sub] for sub in subs)
+                    await asyncio.sleep(0.05)
+                    await subscribe(subs)
+                else:
+                    texts.append(text)
         return texts
 
     await receive(2)
@@ -105,6 +123,7 @@ async def main(port):
         "samples": samples,
         "after_garbage": after[0] if after else None,
         "received_while_stalled": sum(received.values()) - before,
+        "resubscribed": resubscribed,
     }
     print(json.dumps(result))
     await stalled.close()

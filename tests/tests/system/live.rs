@@ -78,7 +78,11 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
         assert!(channel["schema_bytes"].as_u64().unwrap() > 100, "{channel}");
         // At nice 10 the viewer yields to everything else: under a loaded machine (the
         // test suite's other tests) it forwards less than its 50 Hz, but it forwards.
-        assert!(seen["received"][topic].as_u64().unwrap() >= 3, "{seen}");
+        assert!(
+            seen["received"][topic].as_u64().unwrap() >= 3,
+            "{topic}: {seen}\nthe viewer's log: {}",
+            viewer_log(&stderr)
+        );
     }
     // Decoded: the messages are the contract's.
     let state = &seen["samples"]["/machine_state"];
@@ -100,6 +104,15 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
         seen["received_while_stalled"].as_u64().unwrap() >= 1,
         "{seen}"
     );
+}
+
+/// The lines of the set's log that the viewer wrote.
+fn viewer_log(stderr: &str) -> String {
+    stderr
+        .lines()
+        .filter(|l| l.contains("foxglove") || l.contains("live view") || l.contains("serving"))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 /// Follows a JSON Schema from `schema` (the root, for `$ref`s) along `field`.
