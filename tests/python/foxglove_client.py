@@ -77,11 +77,11 @@ async def main(port):
     received = {t: 0 for t in WANTED}
     samples = {}
 
-    async def receive(seconds):
+    async def receive(seconds, until=lambda: False):
         loop = asyncio.get_running_loop()
         end = loop.time() + seconds
         texts = []
-        while loop.time() < end:
+        while loop.time() < end and not until():
             try:
                 message = await asyncio.wait_for(ws.recv(), max(end - loop.time(), 0.01))
             except asyncio.TimeoutError:
@@ -95,7 +95,9 @@ async def main(port):
             elif isinstance(message, str):
                 text = json.loads(message)
                 refused = text.get("message", "") if text.get("op") == "status" else ""
-                if refused.startswith("Unknown channel ID: "):
+                if text.get("op") == "advertise":
+                    channels.update((c["topic"], c) for c in text["channels"])
+                elif refused.startswith("Unknown channel ID: "):
                     channel = int(refused.rsplit(" ", 1)[1])
                     subs = [sub for sub, chan in subscriptions.items() if chan == channel]
                     resubscribed.extend(topic_of[sub] for sub in subs)
@@ -105,6 +107,9 @@ async def main(port):
                     texts.append(text)
         return texts
 
+    # Every channel is advertised from the viewer's start: the first messages come once
+    # the set runs.
+    await receive(60, until=lambda: all(received.values()))
     await receive(2)
     await ws.send("this is not a protocol message")
     after = [t for t in await receive(1) if t.get("op") == "status"]

@@ -50,6 +50,14 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     let (host, port) = parse_bind(&args.bind).map_err(|e| anyhow::anyhow!("--bind {e}"))?;
     let mut view = view::View::new(Decimator::new(args.max_rate_hz).context("--max-rate-hz")?);
     let bus = Bus::open("foxglove")?;
+    // Every channel of the contract is advertised before the server listens, whether its
+    // service is up yet or not: the SDK (0.30.3) sends a later channel's advertisement
+    // before it files the channel as the client's, so a viewer that subscribes at once (an
+    // app whose layout names the topic) could be refused it as unknown. A client that
+    // connects is told of every existing channel before its first message is read.
+    for info in exc_messages::channels::ALL {
+        view.add(info)?;
+    }
     let server = foxglove::WebSocketServer::new()
         .name(format!("exc {}", bus.prefix().as_str()))
         .bind(host.as_str(), port)
@@ -65,9 +73,9 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     let discover_tick = process.every(DISCOVERY_PERIOD)?;
     let report_tick = process.every(REPORT_PERIOD)?;
     let run = process.try_run(|wake| -> anyhow::Result<Flow> {
-        if wake.is(&discover_tick) || view.is_empty() {
+        if wake.is(&discover_tick) || subscribers.is_empty() {
             for info in bus.follow_new_channels(&mut subscribers, Replay::None)? {
-                view.add(info)?;
+                tracing::info!(channel = info.name, "forwarding");
             }
         }
         if wake.is(&drain_tick) {

@@ -38,11 +38,6 @@ impl View {
         }
     }
 
-    /// True before the first channel is served.
-    pub fn is_empty(&self) -> bool {
-        self.channels.is_empty()
-    }
-
     /// Serves `info`'s channel (topic and schema as in the log).
     pub fn add(&mut self, info: &'static ChannelInfo) -> anyhow::Result<()> {
         let (name, encoding, schema) = channel_schema(info);
@@ -52,7 +47,7 @@ impl View {
             .build_raw()
             .with_context(|| format!("channel {}", info.name))?;
         self.channels.insert(info.name, channel);
-        tracing::info!(channel = info.name, "serving");
+        tracing::debug!(channel = info.name, "advertised");
         Ok(())
     }
 

@@ -84,6 +84,15 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
             viewer_log(&stderr)
         );
     }
+    // Every channel of the contract is advertised, with the recorder's schema.
+    for info in exc_messages::channels::ALL {
+        let topic = exc_record::topic_of(info.name);
+        assert!(
+            seen["channels"][&topic]["schema_bytes"].as_u64() > Some(100),
+            "{topic} not advertised: {}",
+            seen["channels"]
+        );
+    }
     // Decoded: the messages are the contract's.
     let state = &seen["samples"]["/machine_state"];
     assert_eq!(
