@@ -115,11 +115,11 @@ fn a_foxglove_client_sees_the_running_set_and_keeps_receiving_while_another_stal
     );
 }
 
-/// The lines of the set's log that the viewer wrote.
+/// The lines of the set's log about the viewer (its own carry `[foxglove]`).
 fn viewer_log(stderr: &str) -> String {
     stderr
         .lines()
-        .filter(|l| l.contains("foxglove") || l.contains("live view") || l.contains("serving"))
+        .filter(|l| l.contains("foxglove"))
         .collect::<Vec<_>>()
         .join("\n")
 }
