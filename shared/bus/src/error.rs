@@ -84,6 +84,14 @@ pub enum BusError {
     /// A setting given to the bus is wrong (named in the message).
     #[error("{0}")]
     Setting(String),
+    /// The wake-up board of a polling lockstep set cannot be opened.
+    #[error("wake-up board {path}: {detail}")]
+    WakeBoard {
+        /// Its file.
+        path: String,
+        /// Why.
+        detail: String,
+    },
     /// The signal handler could not be installed.
     #[error("cannot install the SIGINT/SIGTERM handler: {0}")]
     Signal(String),

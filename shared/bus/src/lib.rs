@@ -14,6 +14,8 @@
 //!   and, opt-in, polling between the steps of a lockstep set that is the machine's only work
 //!   ([`LOCKSTEP_POLL_ENV`]). Its cycle period runs on a kernel timer
 //!   ([`PeriodicTimer`]), because iceoryx2 intervals have millisecond resolution.
+//! * [`WakeBoard`] — in a polling lockstep set, per channel, how many readers poll: a
+//!   publisher skips the wake-up while all of them do.
 //! * [`DeathWatch`] — critical processes' deaths as a WaitSet event (pidfd).
 //! * [`without_inherited_fds`] — children start without their parent's iceoryx2 files.
 //! * [`Clock`] — `realtime` (CLOCK_MONOTONIC, shared by every process on the machine) or
@@ -54,6 +56,7 @@ mod run;
 pub mod shutdown;
 mod spawn;
 mod timer;
+mod wake;
 
 pub use any::{AnySubscriber, LiveService, drain_all};
 pub use clock::{
@@ -64,9 +67,10 @@ pub use error::BusError;
 pub use node::{Bus, PROCESS_NAME_ENV, ROOT_ENV, Replay};
 pub use predict::{ArrivalPredictor, PlannedWake, PredictionStats, PredictiveWait};
 pub use pubsub::{CloudPublisher, CloudSubscriber, Publisher, SeqTracker, Subscriber};
-pub use run::{Flow, LOCKSTEP_POLL_ENV, LoopStats, ProcessLoop, Trigger, Wake};
+pub use run::{Flow, LOCKSTEP_POLL_ENV, LoopStats, ProcessLoop, Trigger, Wake, lockstep_polling};
 pub use spawn::without_inherited_fds;
 pub use timer::{PeriodicTimer, WakeTimer};
+pub use wake::{WakeBoard, WakeCount};
 
 pub use exc_messages::channels::{Channel, ServicePrefix};
 pub use exc_messages::{ErasedMessage, Header, Message, Sample};

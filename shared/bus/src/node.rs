@@ -8,7 +8,8 @@ use exc_messages::channels::{self, Channel, ServicePrefix};
 use exc_messages::{LidarPoint, Message, Name, PointCloudHeader};
 
 use crate::pubsub::{CloudPublisher, CloudSubscriber, Publisher, Subscriber};
-use crate::{BusError, shutdown};
+use crate::{BusError, WakeBoard, WakeCount, shutdown};
+use std::sync::Arc;
 
 /// Environment variable naming the process (set by `exc launch` from the set file).
 pub const PROCESS_NAME_ENV: &str = "EXC_PROCESS_NAME";
@@ -67,18 +68,58 @@ pub struct Bus {
     node: Node<ipc::Service>,
     prefix: ServicePrefix,
     process: Name,
+    /// The set's wake-up board, in a polling lockstep set ([`WakeBoard`]).
+    wake: Option<Arc<WakeBoard>>,
+    root: std::path::PathBuf,
+    /// Wake-ups this process's publishers did not send (every reader was polling).
+    wakeups_skipped: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl Bus {
     /// Opens the bus for a process under the prefix from `EXC_PREFIX` (default `exc`).
     /// The process is called `default_name` unless [`PROCESS_NAME_ENV`] names it (the
-    /// launcher sets it to the name in the set file).
+    /// launcher sets it to the name in the set file). With [`crate::LOCKSTEP_POLL_ENV`]
+    /// `on` it joins the set's wake-up board ([`Bus::with_wake_board`]).
     ///
     /// Installs the SIGINT/SIGTERM handler and removes what dead nodes left in shared
     /// memory.
     pub fn open(default_name: &str) -> Result<Self, BusError> {
         let name = std::env::var(PROCESS_NAME_ENV).unwrap_or_else(|_| default_name.to_owned());
-        Self::with_prefix(&name, ServicePrefix::from_env()?)
+        Self::with_prefix(&name, ServicePrefix::from_env()?)?
+            .with_wake_board(crate::run::lockstep_polling())
+    }
+
+    /// With `on`, joins the set's wake-up board: its publishers wake only readers that
+    /// may be asleep, and its polling lockstep loops take their readers off the counts
+    /// while they poll. Every process of a set must agree (the launcher gives them all
+    /// the same environment); call before creating ports.
+    pub fn with_wake_board(mut self, on: bool) -> Result<Self, BusError> {
+        self.wake = if on {
+            Some(WakeBoard::open(&self.wake_board_path())?)
+        } else {
+            None
+        };
+        Ok(self)
+    }
+
+    /// Where the set's wake-up board lives (whether or not it exists).
+    pub fn wake_board_path(&self) -> std::path::PathBuf {
+        WakeBoard::path_in(&self.root, &self.prefix)
+    }
+
+    /// Wake-ups this process's publishers did not send so far, every reader of their
+    /// message polling ([`WakeBoard`]).
+    pub fn wakeups_skipped(&self) -> u64 {
+        self.wakeups_skipped
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    pub(crate) fn skipped_counter(&self) -> Arc<std::sync::atomic::AtomicU64> {
+        self.wakeups_skipped.clone()
+    }
+
+    fn wake_count(&self, channel: &str) -> Option<WakeCount> {
+        self.wake.as_ref().and_then(|board| board.count(channel))
     }
 
     /// Opens the bus under an explicit prefix.
@@ -114,6 +155,9 @@ impl Bus {
             node,
             prefix,
             process: Name::new(process),
+            wake: None,
+            root,
+            wakeups_skipped: Arc::default(),
         };
         harden_global_segment(&config);
         let cleaned = bus.cleanup_dead_nodes();
@@ -173,7 +217,9 @@ impl Bus {
         let service = self.prefix.service_name(channel.name);
         let pubsub = self.pubsub::<T>(&service, channel.rate_hz)?;
         let events = self.events(&service)?;
-        Publisher::create(&service, &pubsub, &events, self.process)
+        let wake = self.wake_count(channel.name);
+        let skipped = self.wakeups_skipped.clone();
+        Publisher::create(&service, &pubsub, events, self.process, wake, skipped)
     }
 
     /// A subscriber on `channel`, buffering one second of its nominal rate.
@@ -202,7 +248,15 @@ impl Bus {
         let pubsub = self.pubsub::<T>(&service, rate_hz)?;
         let events = self.events(&service)?;
         let buffer = buffer_for(rate_hz);
-        Subscriber::create(&service, &pubsub, &events, buffer, replay.samples(buffer))
+        let wake = self.wake_count(channel);
+        Subscriber::create(
+            &service,
+            &pubsub,
+            &events,
+            buffer,
+            replay.samples(buffer),
+            wake,
+        )
     }
 
     /// The point cloud publisher, for clouds of up to [`POINT_CLOUD_CAPACITY`] points.

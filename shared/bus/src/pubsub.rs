@@ -3,6 +3,8 @@
 
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -13,7 +15,10 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use exc_messages::{Header, LidarPoint, Message, Name, POINT_CLOUD_CAPACITY, PointCloudHeader};
 
-use crate::BusError;
+use crate::{BusError, WakeCount};
+
+/// A polled reader consumes the wake-ups still sent to it once every this many receives.
+const POLLED_CLEAR_EVERY: u32 = 64;
 
 fn port_error(port: &'static str, service: &str, error: impl std::fmt::Debug) -> BusError {
     let mut detail = format!("{error:?}");
@@ -81,14 +86,22 @@ pub struct Publisher<T: Message> {
     service: String,
     source: Name,
     next_seq: u64,
+    /// The channel's count of polling readers, in a polling lockstep set
+    /// ([`crate::WakeBoard`]), with the event service that counts its listeners.
+    wake: Option<(WakeCount, event::PortFactory<ipc::Service>)>,
+    wakeups_skipped: u64,
+    /// The count of the whole bus (every publisher of the process).
+    bus_skipped: Arc<AtomicU64>,
 }
 
 impl<T: Message> Publisher<T> {
     pub(crate) fn create(
         service: &str,
         pubsub: &publish_subscribe::PortFactory<ipc::Service, T, ()>,
-        events: &event::PortFactory<ipc::Service>,
+        events: event::PortFactory<ipc::Service>,
         source: Name,
+        wake: Option<WakeCount>,
+        bus_skipped: Arc<AtomicU64>,
     ) -> Result<Self, BusError> {
         let port = pubsub
             .publisher_builder()
@@ -104,6 +117,9 @@ impl<T: Message> Publisher<T> {
             service: service.to_owned(),
             source,
             next_seq: 0,
+            wake: wake.map(|count| (count, events)),
+            wakeups_skipped: 0,
+            bus_skipped,
         })
     }
 
@@ -115,7 +131,8 @@ impl<T: Message> Publisher<T> {
         Ok(())
     }
 
-    /// Sends `message` stamped with `stamp_ns` and wakes the subscribers. Returns its `seq`.
+    /// Sends `message` stamped with `stamp_ns` and wakes the subscribers (in a polling
+    /// lockstep set, only if one may be asleep). Returns its `seq`.
     pub fn publish(&mut self, mut message: T, stamp_ns: u64) -> Result<u64, BusError> {
         let seq = self.next_seq;
         *message.header_mut() = Header {
@@ -135,9 +152,17 @@ impl<T: Message> Publisher<T> {
             .write_payload(message)
             .send()
             .map_err(|e| send_error(format!("{e:?}")))?;
-        self.notifier
-            .notify()
-            .map_err(|e| send_error(format!("notify: {e:?}")))?;
+        let wanted = self.wake.as_ref().is_none_or(|(count, events)| {
+            count.wanted(events.dynamic_config().number_of_listeners())
+        });
+        if wanted {
+            self.notifier
+                .notify()
+                .map_err(|e| send_error(format!("notify: {e:?}")))?;
+        } else {
+            self.wakeups_skipped += 1;
+            self.bus_skipped.fetch_add(1, Ordering::Relaxed);
+        }
         self.next_seq += 1;
         Ok(seq)
     }
@@ -150,6 +175,11 @@ impl<T: Message> Publisher<T> {
     /// Messages sent so far.
     pub fn sent(&self) -> u64 {
         self.next_seq
+    }
+
+    /// Messages sent without a wake-up, because every reader was polling.
+    pub fn wakeups_skipped(&self) -> u64 {
+        self.wakeups_skipped
     }
 }
 
@@ -186,6 +216,12 @@ struct Inbox<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySen
     /// receive in it may leave them.
     cleared_in_turn: Cell<u64>,
     may_skip: Cell<bool>,
+    /// The channel's count of polling readers, in a polling lockstep set; this reader is
+    /// on it while its loop polls its queue ([`Probe::poll_queue`]).
+    wake: Option<WakeCount>,
+    polled: Cell<bool>,
+    /// Receives while polled since wake-ups were last consumed.
+    polled_receives: Cell<u32>,
 }
 
 impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std::fmt::Debug>
@@ -197,6 +233,7 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
         events: &event::PortFactory<ipc::Service>,
         buffer: usize,
         history: usize,
+        wake: Option<WakeCount>,
     ) -> Result<Self, BusError> {
         let port = pubsub
             .subscriber_builder()
@@ -216,6 +253,9 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
             wakeups_deferred: Cell::new(false),
             cleared_in_turn: Cell::new(0),
             may_skip: Cell::new(false),
+            wake,
+            polled: Cell::new(false),
+            polled_receives: Cell::new(0),
         })
     }
 
@@ -229,6 +269,16 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
     fn clear_wakeups(&self) {
         if self.wakeups_deferred.get() {
             return;
+        }
+        // Polled off the count, publishers send it no wake-ups: only those sent before
+        // (or by a publisher outside the set's board) wait, consumed now and then so
+        // they cannot pile up.
+        if self.polled.get() {
+            let n = self.polled_receives.get().wrapping_add(1);
+            self.polled_receives.set(n);
+            if !n.is_multiple_of(POLLED_CLEAR_EVERY) {
+                return;
+            }
         }
         let turn = TURN.get();
         if turn != 0 && self.cleared_in_turn.replace(turn) == turn && self.may_skip.replace(false) {
@@ -259,9 +309,12 @@ impl<T: Message> Subscriber<T> {
         events: &event::PortFactory<ipc::Service>,
         buffer: usize,
         history: usize,
+        wake: Option<WakeCount>,
     ) -> Result<Self, BusError> {
         Ok(Self {
-            inbox: Rc::new(Inbox::create(service, pubsub, events, buffer, history)?),
+            inbox: Rc::new(Inbox::create(
+                service, pubsub, events, buffer, history, wake,
+            )?),
         })
     }
 
@@ -343,6 +396,10 @@ pub(crate) trait Probe {
     fn has_data(&self) -> bool;
     /// While `on`, receiving leaves the wake-ups for the WaitSet.
     fn defer_wakeups(&self, on: bool);
+    /// `on`: the loop looks at the queue itself and needs no wake-ups (the reader is on
+    /// its channel's count of polling readers); `off`: it may block, and is woken again.
+    /// A no-op outside a polling lockstep set ([`crate::WakeBoard`]).
+    fn poll_queue(&self, on: bool);
 }
 
 impl<T: Message> Probe for Inbox<T, ()> {
@@ -352,6 +409,26 @@ impl<T: Message> Probe for Inbox<T, ()> {
 
     fn defer_wakeups(&self, on: bool) {
         self.wakeups_deferred.set(on);
+    }
+
+    fn poll_queue(&self, on: bool) {
+        let Some(wake) = &self.wake else { return };
+        if self.polled.replace(on) == on {
+            return;
+        }
+        if on { wake.polling() } else { wake.sleeping() }
+    }
+}
+
+impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std::fmt::Debug> Drop
+    for Inbox<P, H>
+{
+    fn drop(&mut self) {
+        if let Some(wake) = &self.wake
+            && self.polled.get()
+        {
+            wake.sleeping();
+        }
     }
 }
 
@@ -443,7 +520,7 @@ impl CloudSubscriber {
         history: usize,
     ) -> Result<Self, BusError> {
         Ok(Self {
-            inbox: Inbox::create(service, pubsub, events, buffer, history)?,
+            inbox: Inbox::create(service, pubsub, events, buffer, history, None)?,
         })
     }
 

@@ -36,6 +36,9 @@ pub const LOCKSTEP_POLL_ENV: &str = "EXC_LOCKSTEP_POLL";
 /// its queues every turn).
 const LOCKSTEP_WAITSET_EVERY: u32 = 16;
 
+/// A polling lockstep loop that blocked looks at its queues after at most this long.
+const LOCKSTEP_BLOCKED_LOOK: Duration = Duration::from_millis(5);
+
 /// What the loop's callback wants next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Flow {
@@ -206,6 +209,11 @@ pub struct ProcessLoop<'a> {
     /// Every data trigger's queue and arrival cell: looked at after each timer's wake-up
     /// (a lost notification), and between turns by a polling lockstep loop.
     probes: RefCell<Vec<(Rc<dyn Probe>, Arrival)>>,
+    /// The loop is polling its probed readers, which are on their channels' counts of
+    /// polling readers ([`crate::WakeBoard`]).
+    queues_polled: Cell<bool>,
+    /// The bus's count of wake-ups not sent, reported when the loop ends.
+    wakeups_skipped: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 /// When a trigger's data last woke the loop (CLOCK_MONOTONIC ns), shared by the trigger
@@ -272,6 +280,12 @@ impl Prediction {
     }
 }
 
+/// Whether [`LOCKSTEP_POLL_ENV`] asks a lockstep loop to poll (and the set's processes
+/// to share a [`crate::WakeBoard`]).
+pub fn lockstep_polling() -> bool {
+    std::env::var(LOCKSTEP_POLL_ENV).is_ok_and(|v| v.trim() == "on")
+}
+
 impl<'a> ProcessLoop<'a> {
     /// A loop whose heartbeats go out on `bus`, stamped by `clock`.
     pub fn new(bus: &Bus, clock: &'a dyn Clock) -> Result<Self, BusError> {
@@ -289,11 +303,12 @@ impl<'a> ProcessLoop<'a> {
             stats: Cell::new(LoopStats::default()),
             cycle: None,
             machine_paced: clock.is_machine_time(),
-            lockstep_polls: clock.is_machine_time()
-                && std::env::var(LOCKSTEP_POLL_ENV).is_ok_and(|v| v.trim() == "on"),
+            lockstep_polls: clock.is_machine_time() && lockstep_polling(),
             prediction: OnceCell::new(),
             last_event_ns: Cell::new(0),
             probes: RefCell::new(Vec::new()),
+            queues_polled: Cell::new(false),
+            wakeups_skipped: bus.skipped_counter(),
         };
         process.beat(ProcessState::Starting);
         Ok(process)
@@ -313,6 +328,14 @@ impl<'a> ProcessLoop<'a> {
     /// machine moving unobserved).
     pub fn paced_by_machine(mut self, paced: bool) -> Self {
         self.machine_paced = paced;
+        self.lockstep_polls = paced && lockstep_polling();
+        self
+    }
+
+    /// Whether the loop polls between a lockstep set's steps (by default as
+    /// [`LOCKSTEP_POLL_ENV`] says, for a loop paced by the machine).
+    pub fn polls_in_lockstep(mut self, on: bool) -> Self {
+        self.lockstep_polls = on && self.machine_paced;
         self
     }
 
@@ -509,9 +532,12 @@ impl<'a> ProcessLoop<'a> {
                 probe.has_data().then(|| arrival.clone())
             };
             let Some(arrival) = waiting else { continue };
-            let mut stats = self.stats.get();
-            stats.found_unwoken += 1;
-            self.stats.set(stats);
+            // Found while polling, data needs no wake-up of its own.
+            if !self.queues_polled.get() {
+                let mut stats = self.stats.get();
+                stats.found_unwoken += 1;
+                self.stats.set(stats);
+            }
             if self.found(arrival, monotonic_ns(), &mut *on_wake) == Flow::Stop {
                 return Flow::Stop;
             }
@@ -537,6 +563,15 @@ impl<'a> ProcessLoop<'a> {
             Some(error) => Err(error),
             None => Ok(stats),
         }
+    }
+
+    /// The first probed input with data waiting.
+    fn waiting(&self) -> Option<(Rc<dyn Probe>, Arrival)> {
+        self.probes
+            .borrow()
+            .iter()
+            .find(|(probe, _)| probe.has_data())
+            .cloned()
     }
 
     /// Data found in the queue of the trigger of `arrival` at `at_ns`: one wake for it.
@@ -583,21 +618,31 @@ impl<'a> ProcessLoop<'a> {
         let timer_woke = Cell::new(false);
         while !stop && !shutdown::requested() {
             let now_ns = monotonic_ns();
+            let polls = prediction.is_none()
+                && self.lockstep_polls
+                && now_ns.saturating_sub(self.last_event_ns.get()) < LOCKSTEP_POLL_NS;
+            if polls != self.queues_polled.replace(polls) {
+                for (probe, _) in self.probes.borrow().iter() {
+                    probe.poll_queue(polls);
+                }
+                // About to block, back on the counts: what was sent while the loop was
+                // off them brought no wake-up, so one more look.
+                if !polls && let Some((probe, arrival)) = self.waiting() {
+                    let at_ns = monotonic_ns();
+                    stop = self.found(arrival, at_ns, &mut on_wake) == Flow::Stop;
+                    if !probe.has_data() {
+                        self.last_event_ns.set(at_ns);
+                    }
+                    continue;
+                }
+            }
             let timeout = match &prediction {
                 Some((p, _)) => p.before_wait(now_ns)?,
-                None if self.lockstep_polls
-                    && now_ns.saturating_sub(self.last_event_ns.get()) < LOCKSTEP_POLL_NS =>
-                {
+                None if polls => {
                     // The queues first: data found there is handled without a syscall
                     // (receiving consumes its wake-up, which lockstep needs no deadline
                     // for).
-                    let found = self
-                        .probes
-                        .borrow()
-                        .iter()
-                        .find(|(probe, _)| probe.has_data())
-                        .cloned();
-                    if let Some((probe, arrival)) = found {
+                    if let Some((probe, arrival)) = self.waiting() {
                         let at_ns = monotonic_ns();
                         stop = self.found(arrival, at_ns, &mut on_wake) == Flow::Stop;
                         // Data the callback left in its queue is no news: it keeps the
@@ -618,6 +663,14 @@ impl<'a> ProcessLoop<'a> {
                         continue;
                     }
                     Duration::ZERO
+                }
+                // A blocked polling loop looks at its queues after a short wait: the
+                // readers of a polling process that was killed stay counted as polling,
+                // so a sleeping reader of their channels may get no wake-up
+                // ([`crate::WakeBoard`]).
+                None if self.lockstep_polls => {
+                    timer_woke.set(true);
+                    LOCKSTEP_BLOCKED_LOOK
                 }
                 None => STOP_POLL,
             };
@@ -704,6 +757,15 @@ impl<'a> ProcessLoop<'a> {
         }
         self.beat(ProcessState::Stopping);
         let stats = self.stats.get();
+        let skipped = self
+            .wakeups_skipped
+            .load(std::sync::atomic::Ordering::Relaxed);
+        if skipped > 0 {
+            tracing::info!(
+                wakeups_skipped = skipped,
+                "messages sent without a wake-up: every reader was polling"
+            );
+        }
         if stats.found_unwoken > 0 {
             tracing::info!(
                 found_unwoken = stats.found_unwoken,

@@ -673,3 +673,101 @@ fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
         process.stats()
     );
 }
+
+/// A lockstep loop that polls, on a set's wake-up board: it answers each message it gets
+/// with the next one (sent while it polls), and after `idle_after` of them it goes quiet
+/// long enough to block before a last one comes on its 5 ms tick. With `outsider`, a
+/// reader not on the board listens too. Returns (received, wake-ups skipped while it
+/// polled, whether the last message's wake-up was skipped).
+fn polling_loop(test: &str, outsider: bool) -> (u64, u64, bool) {
+    const BURST: u64 = 50;
+    let prefix = unique_prefix(test);
+    let a = Bus::with_prefix("test-pub", prefix.clone())
+        .unwrap()
+        .with_wake_board(true)
+        .unwrap();
+    let b = Bus::with_prefix("test-sub", prefix.clone())
+        .unwrap()
+        .with_wake_board(true)
+        .unwrap();
+    let c = Bus::with_prefix("test-outsider", prefix).unwrap();
+    let _outside = outsider.then(|| c.subscriber(&channels::MACHINE_STATE).unwrap());
+    let subscriber = b.subscriber(&channels::MACHINE_STATE).unwrap();
+    let mut publisher = a.publisher(&channels::MACHINE_STATE).unwrap();
+    let clock = LockstepClock::new();
+    let process = ProcessLoop::new(&b, &clock)
+        .unwrap()
+        .polls_in_lockstep(true);
+    let data = process.on_data(&subscriber).unwrap();
+    let tick = process.every(Duration::from_millis(5)).unwrap();
+    let (mut got, mut skipped_in_burst, mut last_skipped) = (0u64, 0, None);
+    let mut quiet_since = None;
+    let start = Instant::now();
+    process
+        .run(|wake| {
+            // One message a wake: the answer is found by the loop, not by this receive.
+            if wake.is(&data)
+                && let Some(state) = subscriber.receive().unwrap()
+            {
+                assert_eq!(state.header.seq, got, "in order, none lost");
+                got += 1;
+                if got < BURST {
+                    publisher.publish(MachineState::default(), got).unwrap();
+                } else if got == BURST {
+                    skipped_in_burst = publisher.wakeups_skipped();
+                    quiet_since = Some(Instant::now());
+                }
+            }
+            if wake.is(&tick) {
+                if got == 0 && publisher.sent() == 0 {
+                    publisher.publish(MachineState::default(), 0).unwrap();
+                }
+                // Quiet for well over the 2 ms the loop polls after data: it blocks.
+                if quiet_since.is_some_and(|t| t.elapsed() > Duration::from_millis(20))
+                    && publisher.sent() == BURST
+                {
+                    let before = publisher.wakeups_skipped();
+                    publisher.publish(MachineState::default(), BURST).unwrap();
+                    last_skipped = Some(publisher.wakeups_skipped() > before);
+                }
+            }
+            if got > BURST || start.elapsed() > Duration::from_secs(10) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .unwrap();
+    std::fs::remove_file(b.wake_board_path()).unwrap();
+    (
+        got,
+        skipped_in_burst,
+        last_skipped.expect("the last message was sent"),
+    )
+}
+
+#[test]
+fn a_polling_lockstep_loop_is_woken_only_when_it_may_sleep_and_gets_every_message() {
+    let (got, skipped, last_skipped) = polling_loop("wake-board", false);
+    assert_eq!(
+        got, 51,
+        "every message, the last one after the loop blocked"
+    );
+    // The first answers go out from the wake-up's callback, before the loop polls.
+    assert!(
+        skipped >= 40,
+        "wake-ups skipped while it polled: {skipped} of 49"
+    );
+    assert!(!last_skipped, "a loop that may sleep is woken");
+}
+
+#[test]
+fn a_reader_off_the_board_is_always_woken() {
+    let (got, skipped, last_skipped) = polling_loop("wake-board-outsider", true);
+    assert_eq!(got, 51);
+    assert_eq!(
+        (skipped, last_skipped),
+        (0, false),
+        "a listener not polling is woken"
+    );
+}

@@ -91,28 +91,54 @@ fn assert_same_cycle(run: &serde_json::Value, scenario: &str, mode: &str) {
 }
 
 /// Also the polling lockstep loop's (`EXC_LOCKSTEP_POLL=on`: data taken from the queues
-/// as it lands, the WaitSet asked every few turns): nothing depends on how a loop waits.
+/// as it lands, the WaitSet asked every few turns, wake-ups sent only to readers that may
+/// sleep): nothing depends on how a loop waits, and the set's wake-up board is gone after
+/// the run.
 #[test]
 fn lockstep_overloads_are_those_of_the_headless_loop() {
-    let polling = [(exc_bus::LOCKSTEP_POLL_ENV, "on")];
-    let lines: Vec<serde_json::Value> = exc_system_tests::exc_ok_with_env(
-        &[
-            "run",
-            "--clock",
-            "lockstep",
-            "--planner",
-            "taught",
-            "--scenario",
-            "wrong-terrain",
-            "--mode",
-            "nominal",
-            "--json",
-        ],
-        &polling,
+    // The set's own iceoryx2 root (closed to others, as the bus requires), to look in after.
+    let root = tempfile::tempdir().unwrap();
+    std::fs::set_permissions(
+        root.path(),
+        std::os::unix::fs::PermissionsExt::from_mode(0o700),
     )
-    .lines()
-    .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
-    .collect();
+    .unwrap();
+    let root_text = root.path().to_str().unwrap();
+    let polling = [
+        (exc_bus::LOCKSTEP_POLL_ENV, "on"),
+        (exc_bus::ROOT_ENV, root_text),
+    ];
+    let args = [
+        "run",
+        "--clock",
+        "lockstep",
+        "--planner",
+        "taught",
+        "--scenario",
+        "wrong-terrain",
+        "--mode",
+        "nominal",
+        "--json",
+    ];
+    let out = exc_system_tests::exc_with_env(&args, &polling);
+    assert!(
+        out.status.success(),
+        "{}",
+        exc_system_tests::failure(&args, &out)
+    );
+    // The sim's frames and truth, the driver's states…: sent without a wake-up while
+    // their readers polled.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.starts_with("[sim]") && l.contains("wakeups_skipped=")),
+        "the sim skipped no wake-up:\n{stderr}"
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
     // (buried-pipe nominal, the old case, now halts on the estimated force in exc run's
     // enforce mode since the plant's base tips and slides: wrong-terrain overloads
     // without a halt.)
@@ -122,6 +148,15 @@ fn lockstep_overloads_are_those_of_the_headless_loop() {
         lines[0]
     );
     assert_same_cycle(&lines[0], "wrong-terrain", "nominal");
+    let left: Vec<_> = std::fs::read_dir(root.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".wake"))
+        .collect();
+    assert!(
+        left.is_empty(),
+        "wake-up boards left after the run: {left:?}"
+    );
 }
 
 #[test]

@@ -416,18 +416,20 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     // Opening the bus removes what a killed set left in shared memory.
     let prefix = ServicePrefix::from_env().map_err(|e| InputError(e.to_string()))?;
     let bus = Bus::with_prefix("launcher", prefix).context("cannot open the bus")?;
-    let prefix = bus.prefix().as_str().to_owned();
     let heartbeats = bus.subscriber(&channels::HEARTBEAT)?;
-    supervise(&set, &prefix, &heartbeats, args.seconds)
+    supervise_with(&set, &bus, &heartbeats, args.seconds, &mut || Ok(None))
 }
 
-fn supervise(
-    set: &ProcessSet,
-    prefix: &str,
-    heartbeats: &exc_bus::Subscriber<exc_messages::Heartbeat>,
-    seconds: Option<f64>,
-) -> anyhow::Result<ExitCode> {
-    supervise_with(set, prefix, heartbeats, seconds, &mut || Ok(None))
+/// A polling lockstep set's wake-up board ([`exc_bus::WakeBoard`]) is made anew for each
+/// start (a killed set's may hold counts of processes gone) and removed after the stop.
+fn reset_wake_board(bus: &Bus) {
+    if !exc_bus::lockstep_polling() {
+        return;
+    }
+    let path = bus.wake_board_path();
+    if let Err(error) = exc_bus::WakeBoard::remove(&path) {
+        tracing::warn!(path = %path.display(), %error, "cannot remove the wake-up board");
+    }
 }
 
 /// Where the live view listens when `--foxglove` names no address.
@@ -482,11 +484,13 @@ impl ProcessSet {
 /// process failed first, which returns failure).
 pub fn supervise_with(
     set: &ProcessSet,
-    prefix: &str,
+    bus: &Bus,
     heartbeats: &exc_bus::Subscriber<exc_messages::Heartbeat>,
     seconds: Option<f64>,
     watch: &mut dyn FnMut() -> anyhow::Result<Option<ExitCode>>,
 ) -> anyhow::Result<ExitCode> {
+    let prefix = bus.prefix().as_str();
+    reset_wake_board(bus);
     let mut watched_exit = None;
     let name = set.name.as_str();
     let mut running: Vec<Running> = Vec::new();
@@ -629,6 +633,7 @@ pub fn supervise_with(
     }
 
     stop(set, &mut running);
+    reset_wake_board(bus);
     let failed: Vec<&str> = set
         .processes
         .iter()

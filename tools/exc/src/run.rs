@@ -276,7 +276,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
         }
         Ok((printed >= wanted).then_some(ExitCode::SUCCESS))
     };
-    let code = launch::supervise_with(&set, &prefix_text, &heartbeats, None, &mut watch)?;
+    let code = launch::supervise_with(&set, &bus, &heartbeats, None, &mut watch)?;
     let wall_ms = started.elapsed().as_secs_f64() * 1e3;
 
     let mut cycles = meter.finished();
