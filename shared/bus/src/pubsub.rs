@@ -153,7 +153,7 @@ impl<T: Message> Publisher<T> {
             .send()
             .map_err(|e| send_error(format!("{e:?}")))?;
         let wanted = self.wake.as_ref().is_none_or(|(count, events)| {
-            count.wanted(events.dynamic_config().number_of_listeners())
+            count.wanted(|| events.dynamic_config().number_of_listeners())
         });
         if wanted {
             self.notifier
@@ -400,6 +400,9 @@ pub(crate) trait Probe {
     /// its channel's count of polling readers); `off`: it may block, and is woken again.
     /// A no-op outside a polling lockstep set ([`crate::WakeBoard`]).
     fn poll_queue(&self, on: bool);
+    /// Takes the wake-ups waiting (a polling loop woken by the WaitSet: left pending,
+    /// they would be reported again at each of its looks at the WaitSet).
+    fn consume_wakeups(&self);
 }
 
 impl<T: Message> Probe for Inbox<T, ()> {
@@ -409,6 +412,11 @@ impl<T: Message> Probe for Inbox<T, ()> {
 
     fn defer_wakeups(&self, on: bool) {
         self.wakeups_deferred.set(on);
+    }
+
+    fn consume_wakeups(&self) {
+        self.polled_receives.set(0);
+        let _ = self.listener.try_wait(|_| {});
     }
 
     fn poll_queue(&self, on: bool) {

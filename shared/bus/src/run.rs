@@ -732,6 +732,14 @@ impl<'a> ProcessLoop<'a> {
                             _ => {
                                 // Data (not the loop's own ticks) keeps a lockstep loop polling.
                                 self.last_event_ns.set(at_ns);
+                                // Polled readers consume wake-ups only now and then; one
+                                // the WaitSet reported is taken, or it would be reported
+                                // (and keep the loop polling) at every look.
+                                if self.queues_polled.get() {
+                                    for (probe, _) in self.probes.borrow().iter() {
+                                        probe.consume_wakeups();
+                                    }
+                                }
                                 if self.account(&id, at_ns) {
                                     timer_woke.set(true);
                                 }

@@ -14,10 +14,13 @@
 //!
 //! A reader that is not on a board (the launcher, the recorder, a tool started by hand,
 //! any realtime loop) is a listener never counted as polling, so its channel's messages
-//! always wake. A polling process killed leaves the count one too high until the board is
-//! made anew: a sleeping reader of its channels may then miss wake-ups, which its loop's
-//! look at its queues after each bounded wait catches ([`crate::ProcessLoop`]). The board
-//! is opened only when [`crate::LOCKSTEP_POLL_ENV`] is `on`.
+//! always wake. A polling process killed leaves its readers counted: once its listeners
+//! are cleaned up (the next bus opened under the prefix) the count would be too high and
+//! a sleeping reader could miss wake-ups, so the launcher clears the board when a process
+//! of its set dies ([`WakeBoard::clear`]; a count too low only costs wake-ups), and a
+//! blocked polling loop still looks at its queues every few milliseconds
+//! ([`crate::ProcessLoop`]). The board is opened only when [`crate::LOCKSTEP_POLL_ENV`]
+//! is `on`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -108,6 +111,16 @@ impl WakeBoard {
         })
     }
 
+    /// Forgets every count (the launcher, when a process of the set died: the readers it
+    /// had counted as polling are gone, and a count too low only costs wake-ups). Live
+    /// readers count again from their next change; meanwhile some are counted too low,
+    /// never too high.
+    pub fn clear(&self) {
+        for slot in 0..SLOTS {
+            self.counter(slot).store(0, Ordering::SeqCst);
+        }
+    }
+
     fn counter(&self, slot: usize) -> &AtomicU32 {
         let offset = slot * STRIDE;
         debug_assert!(offset + 4 <= self.map.len());
@@ -148,12 +161,14 @@ impl WakeCount {
         fence(Ordering::SeqCst);
     }
 
-    /// Whether a publisher that has just sent must send the wake-up, its channel having
-    /// `listeners` listeners: some of them are not polling. Call after the message is in
-    /// the queues.
-    pub fn wanted(&self, listeners: usize) -> bool {
+    /// Whether a publisher that has just sent must send the wake-up: fewer readers poll
+    /// than `listeners()` says the channel has. Call after the message is in the queues.
+    /// The count is read first: a reader joining meanwhile is a listener before it
+    /// counts as polling, so the comparison can only err towards waking.
+    pub fn wanted(&self, listeners: impl FnOnce() -> usize) -> bool {
         fence(Ordering::SeqCst);
-        (self.get() as usize) < listeners
+        let polling = self.get() as usize;
+        polling < listeners()
     }
 
     /// The count now.
@@ -176,18 +191,18 @@ mod tests {
         let (a, b) = (board(dir.path()), board(dir.path()));
         let name = channels::MACHINE_STATE.name;
         let (reader, writer) = (a.count(name).unwrap(), b.count(name).unwrap());
-        assert!(writer.wanted(2), "a new board has no polling readers");
-        assert!(!writer.wanted(0), "no listener, no wake-up");
+        assert!(writer.wanted(|| 2), "a new board has no polling readers");
+        assert!(!writer.wanted(|| 0), "no listener, no wake-up");
         reader.polling();
-        assert!(writer.wanted(2), "one of two listeners may sleep");
+        assert!(writer.wanted(|| 2), "one of two listeners may sleep");
         reader.polling();
-        assert!(!writer.wanted(2), "both poll");
+        assert!(!writer.wanted(|| 2), "both poll");
         assert!(
-            writer.wanted(3),
+            writer.wanted(|| 3),
             "a listener not on the board is always woken"
         );
         reader.sleeping();
-        assert!(writer.wanted(2));
+        assert!(writer.wanted(|| 2));
         // Other channels are counted apart.
         let other = b.count(channels::JOINT_COMMAND.name).unwrap();
         assert_eq!((other.get(), writer.get()), (0, 1));
@@ -209,7 +224,24 @@ mod tests {
         count.sleeping();
         assert_eq!(count.get(), 0);
         count.polling();
-        assert!(!count.wanted(1));
+        assert!(!count.wanted(|| 1));
+    }
+
+    #[test]
+    fn a_cleared_board_wakes_everyone_until_readers_count_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let board = board(dir.path());
+        let count = board.count(channels::MACHINE_STATE.name).unwrap();
+        count.polling();
+        count.polling();
+        assert!(!count.wanted(|| 2));
+        board.clear();
+        assert!(
+            count.wanted(|| 2),
+            "a process died: its readers are not assumed to poll"
+        );
+        count.sleeping(); // a reader counted before the clear goes to sleep: no wrap
+        assert!(count.wanted(|| 2));
     }
 
     #[test]

@@ -420,6 +420,18 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
     supervise_with(&set, &bus, &heartbeats, args.seconds, &mut || Ok(None))
 }
 
+/// A process of a polling lockstep set died: the readers it counted as polling are gone
+/// ([`exc_bus::WakeBoard::clear`]).
+fn forget_pollers(bus: &Bus) {
+    if !exc_bus::lockstep_polling() {
+        return;
+    }
+    match exc_bus::WakeBoard::open(&bus.wake_board_path()) {
+        Ok(board) => board.clear(),
+        Err(error) => tracing::warn!(%error, "cannot clear the wake-up board"),
+    }
+}
+
 /// A polling lockstep set's wake-up board ([`exc_bus::WakeBoard`]) is made anew for each
 /// start (a killed set's may hold counts of processes gone) and removed after the stop.
 fn reset_wake_board(bus: &Bus) {
@@ -569,6 +581,9 @@ pub fn supervise_with(
             state.child = None;
             let spec = &process.spec;
             status_line(name, &spec.name, &format!("exited: {}", describe(status)));
+            if !status.success() {
+                forget_pollers(bus);
+            }
             if status.success() {
                 // A critical process that is done (a replay at the end of its log) ends
                 // the set: the others cannot do their job without it.
