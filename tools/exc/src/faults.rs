@@ -452,6 +452,7 @@ impl Matrix {
         let prefix = format!("faults-{fault}-{}", std::process::id());
         let service_prefix = ServicePrefix::new(&prefix).map_err(|e| InputError(e.to_string()))?;
         let bus = Bus::with_prefix("exc-faults", service_prefix)?;
+        crate::launch::reset_wake_board(&bus);
         let statuses = bus.subscriber(&channels::SUPERVISOR_STATUS)?;
         let to_machine = bus.subscriber(&channels::CAN_TO_MACHINE)?;
         let truth = bus.subscriber(&channels::SIM_GROUND_TRUTH)?;
@@ -653,7 +654,7 @@ impl CrossingToStop {
 /// A running set under its own prefix; killed and reaped when dropped.
 struct FaultSet {
     procs: Vec<(String, Child)>,
-    #[allow(dead_code)] // keeps the subscribers' node alive
+    /// Keeps the subscribers' node alive; names the set's wake-up board.
     bus: Bus,
     statuses: Subscriber<SupervisorStatus>,
     to_machine: Subscriber<CanFrameBatch>,
@@ -676,6 +677,7 @@ impl Drop for FaultSet {
             }
             let _ = child.wait();
         }
+        crate::launch::reset_wake_board(&self.bus);
     }
 }
 
@@ -688,6 +690,9 @@ impl FaultSet {
             .with_context(|| format!("no process {name} in the set"))?;
         // SAFETY: a pid we spawned and have not reaped.
         unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+        if signal == libc::SIGKILL {
+            crate::launch::forget_pollers(&self.bus);
+        }
         Ok(())
     }
 

@@ -422,7 +422,7 @@ pub fn main(args: Args) -> anyhow::Result<ExitCode> {
 
 /// A process of a polling lockstep set died: the readers it counted as polling are gone
 /// ([`exc_bus::WakeBoard::clear`]).
-fn forget_pollers(bus: &Bus) {
+pub(crate) fn forget_pollers(bus: &Bus) {
     if !exc_bus::lockstep_polling() {
         return;
     }
@@ -434,7 +434,7 @@ fn forget_pollers(bus: &Bus) {
 
 /// A polling lockstep set's wake-up board ([`exc_bus::WakeBoard`]) is made anew for each
 /// start (a killed set's may hold counts of processes gone) and removed after the stop.
-fn reset_wake_board(bus: &Bus) {
+pub(crate) fn reset_wake_board(bus: &Bus) {
     if !exc_bus::lockstep_polling() {
         return;
     }
