@@ -89,9 +89,8 @@ pub struct Publisher<T: Message> {
     /// The channel's count of polling readers, in a polling lockstep set
     /// ([`crate::WakeBoard`]), with the event service that counts its listeners.
     wake: Option<(WakeCount, event::PortFactory<ipc::Service>)>,
-    wakeups_skipped: u64,
-    /// The count of the whole bus (every publisher of the process).
-    bus_skipped: Arc<AtomicU64>,
+    /// Wake-ups not sent, counted for the whole bus ([`crate::Bus::wakeups_skipped`]).
+    skipped: Arc<AtomicU64>,
 }
 
 impl<T: Message> Publisher<T> {
@@ -101,7 +100,7 @@ impl<T: Message> Publisher<T> {
         events: event::PortFactory<ipc::Service>,
         source: Name,
         wake: Option<WakeCount>,
-        bus_skipped: Arc<AtomicU64>,
+        skipped: Arc<AtomicU64>,
     ) -> Result<Self, BusError> {
         let port = pubsub
             .publisher_builder()
@@ -118,8 +117,7 @@ impl<T: Message> Publisher<T> {
             source,
             next_seq: 0,
             wake: wake.map(|count| (count, events)),
-            wakeups_skipped: 0,
-            bus_skipped,
+            skipped,
         })
     }
 
@@ -160,8 +158,7 @@ impl<T: Message> Publisher<T> {
                 .notify()
                 .map_err(|e| send_error(format!("notify: {e:?}")))?;
         } else {
-            self.wakeups_skipped += 1;
-            self.bus_skipped.fetch_add(1, Ordering::Relaxed);
+            self.skipped.fetch_add(1, Ordering::Relaxed);
         }
         self.next_seq += 1;
         Ok(seq)
@@ -175,11 +172,6 @@ impl<T: Message> Publisher<T> {
     /// Messages sent so far.
     pub fn sent(&self) -> u64 {
         self.next_seq
-    }
-
-    /// Messages sent without a wake-up, because every reader was polling.
-    pub fn wakeups_skipped(&self) -> u64 {
-        self.wakeups_skipped
     }
 }
 
@@ -270,9 +262,9 @@ impl<P: IceoryxSend + std::fmt::Debug + ?Sized + 'static, H: ZeroCopySend + std:
         if self.wakeups_deferred.get() {
             return;
         }
-        // Polled off the count, publishers send it no wake-ups: only those sent before
-        // (or by a publisher outside the set's board) wait, consumed now and then so
-        // they cannot pile up.
+        // Polled (on its channel's count of polling readers), it is sent wake-ups only
+        // while another listener of the channel may sleep: those it takes now and then
+        // (its loop takes one the WaitSet reports at once, `Probe::consume_wakeups`).
         if self.polled.get() {
             let n = self.polled_receives.get().wrapping_add(1);
             self.polled_receives.set(n);

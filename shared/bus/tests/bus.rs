@@ -677,8 +677,8 @@ fn a_sample_found_by_polling_is_handled_once_and_still_meets_its_deadline() {
 /// A lockstep loop that polls, on a set's wake-up board: it answers each message it gets
 /// with the next one (sent while it polls), and after `idle_after` of them it goes quiet
 /// long enough to block before a last one comes on its 5 ms tick. With `outsider`, a
-/// reader not on the board listens too. Returns (received, wake-ups skipped while it
-/// polled, whether the last message's wake-up was skipped).
+/// reader not on the board listens too. Returns (received, wake-ups the publishing bus
+/// skipped while it polled, whether the last message's wake-up was skipped).
 fn polling_loop(test: &str, outsider: bool) -> (u64, u64, bool) {
     const BURST: u64 = 50;
     let prefix = unique_prefix(test);
@@ -714,7 +714,7 @@ fn polling_loop(test: &str, outsider: bool) -> (u64, u64, bool) {
                 if got < BURST {
                     publisher.publish(MachineState::default(), got).unwrap();
                 } else if got == BURST {
-                    skipped_in_burst = publisher.wakeups_skipped();
+                    skipped_in_burst = a.wakeups_skipped();
                     quiet_since = Some(Instant::now());
                 }
             }
@@ -726,9 +726,9 @@ fn polling_loop(test: &str, outsider: bool) -> (u64, u64, bool) {
                 if quiet_since.is_some_and(|t| t.elapsed() > Duration::from_millis(20))
                     && publisher.sent() == BURST
                 {
-                    let before = publisher.wakeups_skipped();
+                    let before = a.wakeups_skipped();
                     publisher.publish(MachineState::default(), BURST).unwrap();
-                    last_skipped = Some(publisher.wakeups_skipped() > before);
+                    last_skipped = Some(a.wakeups_skipped() > before);
                 }
             }
             if got > BURST || start.elapsed() > Duration::from_secs(10) {
