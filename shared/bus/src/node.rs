@@ -1,5 +1,8 @@
 //! One iceoryx2 node per process, and the service settings every port shares.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -9,7 +12,6 @@ use exc_messages::{LidarPoint, Message, Name, PointCloudHeader};
 
 use crate::pubsub::{CloudPublisher, CloudSubscriber, Publisher, Subscriber};
 use crate::{BusError, WakeBoard, WakeCount, shutdown};
-use std::sync::Arc;
 
 /// Environment variable naming the process (set by `exc launch` from the set file).
 pub const PROCESS_NAME_ENV: &str = "EXC_PROCESS_NAME";
@@ -72,7 +74,7 @@ pub struct Bus {
     wake: Option<Arc<WakeBoard>>,
     root: std::path::PathBuf,
     /// Wake-ups this process's publishers did not send (every reader was polling).
-    wakeups_skipped: Arc<std::sync::atomic::AtomicU64>,
+    wakeups_skipped: Arc<AtomicU64>,
 }
 
 impl Bus {
@@ -110,11 +112,10 @@ impl Bus {
     /// Wake-ups this process's publishers did not send so far, every reader of their
     /// message polling ([`WakeBoard`]).
     pub fn wakeups_skipped(&self) -> u64 {
-        self.wakeups_skipped
-            .load(std::sync::atomic::Ordering::Relaxed)
+        self.wakeups_skipped.load(Ordering::Relaxed)
     }
 
-    pub(crate) fn skipped_counter(&self) -> Arc<std::sync::atomic::AtomicU64> {
+    pub(crate) fn skipped_counter(&self) -> Arc<AtomicU64> {
         self.wakeups_skipped.clone()
     }
 

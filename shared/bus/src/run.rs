@@ -2,6 +2,8 @@
 
 use std::cell::{Cell, OnceCell, RefCell};
 use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
@@ -213,7 +215,7 @@ pub struct ProcessLoop<'a> {
     /// polling readers ([`crate::WakeBoard`]).
     queues_polled: Cell<bool>,
     /// The bus's count of wake-ups not sent, reported when the loop ends.
-    wakeups_skipped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    wakeups_skipped: Arc<AtomicU64>,
 }
 
 /// When a trigger's data last woke the loop (CLOCK_MONOTONIC ns), shared by the trigger
@@ -574,6 +576,22 @@ impl<'a> ProcessLoop<'a> {
             .cloned()
     }
 
+    /// Data a polling loop found waiting: one wake for it, and the loop polls on.
+    fn take_polled(
+        &self,
+        (probe, arrival): (Rc<dyn Probe>, Arrival),
+        on_wake: impl FnOnce(&Wake) -> Flow,
+    ) -> Flow {
+        let at_ns = monotonic_ns();
+        let flow = self.found(arrival, at_ns, on_wake);
+        // Data the callback left in its queue is no news: it keeps the loop polling only
+        // as long as the last data taken does.
+        if !probe.has_data() {
+            self.last_event_ns.set(at_ns);
+        }
+        flow
+    }
+
     /// Data found in the queue of the trigger of `arrival` at `at_ns`: one wake for it.
     fn found(&self, arrival: Arrival, at_ns: u64, on_wake: impl FnOnce(&Wake) -> Flow) -> Flow {
         let mut stats = self.stats.get();
@@ -625,14 +643,10 @@ impl<'a> ProcessLoop<'a> {
                 for (probe, _) in self.probes.borrow().iter() {
                     probe.poll_queue(polls);
                 }
-                // About to block, back on the counts: what was sent while the loop was
-                // off them brought no wake-up, so one more look.
-                if !polls && let Some((probe, arrival)) = self.waiting() {
-                    let at_ns = monotonic_ns();
-                    stop = self.found(arrival, at_ns, &mut on_wake) == Flow::Stop;
-                    if !probe.has_data() {
-                        self.last_event_ns.set(at_ns);
-                    }
+                // About to block, its readers off the counts of polling ones: what was
+                // sent while they were on them brought no wake-up, so one more look.
+                if !polls && let Some(waiting) = self.waiting() {
+                    stop = self.take_polled(waiting, &mut on_wake) == Flow::Stop;
                     continue;
                 }
             }
@@ -642,14 +656,8 @@ impl<'a> ProcessLoop<'a> {
                     // The queues first: data found there is handled without a syscall
                     // (receiving consumes its wake-up, which lockstep needs no deadline
                     // for).
-                    if let Some((probe, arrival)) = self.waiting() {
-                        let at_ns = monotonic_ns();
-                        stop = self.found(arrival, at_ns, &mut on_wake) == Flow::Stop;
-                        // Data the callback left in its queue is no news: it keeps the
-                        // loop polling only as long as the last data taken does.
-                        if !probe.has_data() {
-                            self.last_event_ns.set(at_ns);
-                        }
+                    if let Some(waiting) = self.waiting() {
+                        stop = self.take_polled(waiting, &mut on_wake) == Flow::Stop;
                         continue;
                     }
                     // SAFETY: plain syscall: lets a process with work run first.
@@ -765,9 +773,7 @@ impl<'a> ProcessLoop<'a> {
         }
         self.beat(ProcessState::Stopping);
         let stats = self.stats.get();
-        let skipped = self
-            .wakeups_skipped
-            .load(std::sync::atomic::Ordering::Relaxed);
+        let skipped = self.wakeups_skipped.load(Ordering::Relaxed);
         if skipped > 0 {
             tracing::info!(
                 wakeups_skipped = skipped,
